@@ -1,0 +1,5 @@
+import sys
+
+from primo.cli import main
+
+sys.exit(main())
