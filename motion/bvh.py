@@ -41,7 +41,7 @@ class _Tokens:
     def __init__(self, path, lines: list[str]):
         self.path = path
         self.items: list[tuple[str, int]] = []
-        self.end_line = len(lines)
+        self.end_line = max((i for i, t in enumerate(lines, start=1) if t.strip()), default=1)
         for i, text in enumerate(lines, start=1):
             if re.match(r"\s*MOTION\s*$", text, re.I):
                 self.items.append(("MOTION", i))
@@ -195,7 +195,7 @@ def _check_layout(path, counts: np.ndarray, first_line: int, num_channels: int, 
     exact = counts[filled] == C
     if exact.all():
         found = len(filled)
-    elif exact.mean() > 0.5:
+    elif len(filled) == frames or exact.mean() > 0.5:  # one frame a line, one line off
         k = int(filled[np.flatnonzero(~exact)[0]])
         raise MotionFormatError(path, f"{counts[k]} values on this motion line, expected {C} (one per channel)",
                                 line=first_line + k)
@@ -390,14 +390,24 @@ def format_bvh(clip: Clip) -> str:
             stack.append((c, depth + 1, False))
     out += ["MOTION", f"Frames: {clip.num_frames}", f"Frame Time: {clip.frame_time:.9g}"]
 
-    F = clip.num_frames
+    if clip.num_frames:
+        values = _channel_values(clip, channels)
+        row = " ".join(["%.9g"] * values.shape[1])
+        out.append("\n".join(row % tuple(v) for v in values.tolist()))
+    return "\n".join(out) + "\n"
+
+
+def _channel_values(clip: Clip, channels: list[tuple[str, ...]]) -> np.ndarray:
+    """(F, C) channel values, degrees and clip units, for the written channel layout."""
+    sk, F = clip.skeleton, clip.num_frames
     columns = []
     for j, chans in enumerate(channels):
         rot_order = "".join(c[0] for c in chans if c in ROTATION_CHANNELS)
-        euler = quat.to_euler(clip.rotations[:, j], rot_order) if len(rot_order) == 3 and F else None
-        if len(rot_order) == 1 and F:
+        q = clip.rotations[:, j]
+        if len(rot_order) == 3:
+            euler = quat.to_euler(q, rot_order)
+        elif len(rot_order) == 1:  # a single-axis joint: its angle is the twist about that axis
             a = "XYZ".index(rot_order)
-            q = clip.rotations[:, j]
             euler = np.degrees(2.0 * np.arctan2(q[:, 1 + a], q[:, 0]))[:, None]
         local = clip.root_translation if j == 0 else (
             clip.translations[:, j] if clip.translations is not None else np.broadcast_to(sk.offsets[j], (F, 3)))
@@ -408,11 +418,7 @@ def format_bvh(clip: Clip) -> str:
             else:
                 columns.append(euler[:, r])
                 r += 1
-    if F and columns:
-        values = np.stack(columns, axis=1)
-        row = " ".join(["%.9g"] * values.shape[1])
-        out.append("\n".join(row % tuple(v) for v in values.tolist()))
-    return "\n".join(out) + "\n"
+    return np.stack(columns, axis=1) if columns else np.zeros((F, 0))
 
 
 def save_bvh(clip: Clip, path: str | Path) -> None:
