@@ -43,7 +43,7 @@ class _Tokens:
         self.items: list[tuple[str, int]] = []
         self.end_line = max((i for i, t in enumerate(lines, start=1) if t.strip()), default=1)
         for i, text in enumerate(lines, start=1):
-            if re.match(r"\s*MOTION\s*$", text, re.I):
+            if text.strip().upper() == "MOTION":
                 self.items.append(("MOTION", i))
                 self.end_line = i
                 break
@@ -371,6 +371,7 @@ def format_bvh(clip: Clip) -> str:
         return " ".join(f"{x:.9g}" for x in v)
 
     out = ["HIERARCHY"]
+    written: list[int] = []  # depth-first order, the order of BVH's channel values
     stack: list[tuple[int, int, bool]] = [(0, 0, False)]  # (joint, depth, closing)
     while stack:
         j, depth, closing = stack.pop()
@@ -378,6 +379,7 @@ def format_bvh(clip: Clip) -> str:
         if closing:
             out.append(f"{ind}}}")
             continue
+        written.append(j)
         out.append(f"{ind}{'ROOT' if j == 0 else 'JOINT'} {sk.joint_names[j]}")
         out.append(f"{ind}{{")
         out.append(f"{ind}\tOFFSET {vec(sk.offsets[j])}")
@@ -391,17 +393,19 @@ def format_bvh(clip: Clip) -> str:
     out += ["MOTION", f"Frames: {clip.num_frames}", f"Frame Time: {clip.frame_time:.9g}"]
 
     if clip.num_frames:
-        values = _channel_values(clip, channels)
+        values = _channel_values(clip, channels, written)
         row = " ".join(["%.9g"] * values.shape[1])
         out.append("\n".join(row % tuple(v) for v in values.tolist()))
     return "\n".join(out) + "\n"
 
 
-def _channel_values(clip: Clip, channels: list[tuple[str, ...]]) -> np.ndarray:
-    """(F, C) channel values, degrees and clip units, for the written channel layout."""
+def _channel_values(clip: Clip, channels: list[tuple[str, ...]], order: list[int]) -> np.ndarray:
+    """(F, C) channel values, degrees and clip units, for the written channel layout, joints
+    in ``order`` (the hierarchy's depth-first order)."""
     sk, F = clip.skeleton, clip.num_frames
     columns = []
-    for j, chans in enumerate(channels):
+    for j in order:
+        chans = channels[j]
         rot_order = "".join(c[0] for c in chans if c in ROTATION_CHANNELS)
         q = clip.rotations[:, j]
         if len(rot_order) == 3:
@@ -423,5 +427,7 @@ def _channel_values(clip: Clip, channels: list[tuple[str, ...]]) -> np.ndarray:
 
 def save_bvh(clip: Clip, path: str | Path) -> None:
     """Write ``clip`` as BVH, atomically. Joints keep their channel layout; a joint whose
-    motion its channels cannot hold (e.g. a rotation on a 0-channel joint) gains channels."""
+    motion its channels cannot hold (e.g. a rotation on a 0-channel joint) gains channels.
+    Joints are written depth first, so a skeleton listed in another order (DeepMimic's
+    humanoid) reads back with its joints in depth-first order, names unchanged."""
     atomic_write_text(path, format_bvh(clip))

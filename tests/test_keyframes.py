@@ -199,3 +199,15 @@ def test_saving_needs_the_layout_joints():
     clip = motion.load_bvh(REPO / "data_fixtures" / "walk_cycle.bvh")
     with pytest.raises(ValueError, match="retarget"):
         keyframe_frames(clip)
+
+
+@needs_shared()
+def test_humanoid_clip_through_bvh_keeps_every_joint(tmp_path):
+    # DeepMimic lists joints breadth-wise (root, chest, neck, right_hip, ...); BVH is depth first.
+    clip = motion.load_keyframes(CLIPS[0])
+    motion.save_bvh(clip, tmp_path / "c.bvh")
+    again = motion.load_bvh(tmp_path / "c.bvh")
+    assert sorted(again.joint_names) == sorted(clip.joint_names)
+    order = [again.skeleton.index(n) for n in clip.joint_names]
+    np.testing.assert_allclose(again.global_positions()[:, order], clip.global_positions(), atol=1e-7)
+    np.testing.assert_allclose(keyframe_frames(again)[:, 1:], keyframe_frames(clip)[:, 1:], atol=1e-7)
