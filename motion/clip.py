@@ -1,6 +1,7 @@
 """Clip: a skeleton plus its motion, with forward kinematics and the operations on motion."""
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, replace
 from typing import Sequence
 
@@ -284,8 +285,6 @@ def guess_up_axis(clip: Clip) -> str:
     """The up axis of a clip's world: the axis of largest extent between head-like and
     foot-like joints in the first frame (rest pose if none); "y", BVH's convention, when the
     names say nothing."""
-    import re
-
     names = clip.joint_names
     heads = [j for j, n in enumerate(names) if re.search(r"head|neck", n, re.I)]
     feet = [j for j, n in enumerate(names) if re.search(r"foot|ankle|toe", n, re.I)]

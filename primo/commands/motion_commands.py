@@ -78,8 +78,7 @@ def describe(clip: Clip, path: Path) -> dict:
         problems.append(f"cannot mirror by name: {e}")
     if clip.num_frames == 0:
         problems.append("the clip has no frames")
-    raw_fps = 1.0 / clip.frame_time
-    if abs(raw_fps - clip.fps) > 0:
+    if clip.fps != round(clip.fps):
         problems.append(f"frame time {clip.frame_time:g} s is not a whole number of frames per second")
     if clip.num_frames > 1:
         moving = np.abs(np.diff(clip.rotations, axis=0)).max(axis=(0, 2)) > 1e-9
