@@ -1,0 +1,26 @@
+"""The MuJoCo characters: humanoid, biped, T-Rex, Ant. ``load(name)`` compiles one.
+
+Every character is z-up, metres, x forward; see ``Character`` for what each carries.
+"""
+from __future__ import annotations
+
+import importlib
+
+from .character import Character, Hinge, geom_z_extent, hinges_for_layout
+
+NAMES = ("humanoid", "biped", "trex", "ant")
+
+
+def load(name: str) -> Character:
+    """Compile character ``name`` ("humanoid", "biped", "trex" or "ant")."""
+    if name not in NAMES:
+        raise ValueError(f"unknown character {name!r}; expected one of {', '.join(NAMES)}")
+    module = importlib.import_module(f"{__name__}.{name}")
+    model = module.spec().compile()
+    layout = getattr(module, "LAYOUT", None)
+    hinges = hinges_for_layout(model, layout) if layout is not None else {}
+    return Character(name=name, model=model, end_effectors=module.END_EFFECTORS, feet=module.FEET,
+                     layout=layout, hinges=hinges)
+
+
+__all__ = ["Character", "Hinge", "NAMES", "load", "geom_z_extent", "hinges_for_layout"]

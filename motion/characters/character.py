@@ -1,0 +1,135 @@
+"""Character: a compiled MuJoCo model plus what primo needs to know about it."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from ..keyframes import KeyframeLayout
+
+
+@dataclass(frozen=True)
+class Hinge:
+    """One hinge of a keyframe joint: its qpos and dof address and unit axis (3,), in the
+    joint's body frame (z-up, x forward)."""
+
+    name: str
+    qpos: int
+    dof: int
+    axis: np.ndarray
+
+
+@dataclass(eq=False)
+class Character:
+    """A simulated character, z-up, metres, x forward.
+
+    model: the compiled ``mujoco.MjModel`` (timestep and integrator included).
+    body_names: (B,) the bodies whose features make the state (every body but the world).
+    end_effectors: bodies whose positions the imitation reward tracks (feet, hands, head).
+    feet: bodies allowed to touch the ground (any other contact ends an episode).
+    layout: the character's keyframe format (DeepMimic-style, y-up), or None.
+    hinges: per keyframe joint, its hinges in the order MuJoCo composes them (intrinsic).
+    kp, kd: (nu,) PD gains of the position actuators (N m / rad, N m s / rad).
+    """
+
+    name: str
+    model: mujoco.MjModel
+    end_effectors: tuple[str, ...]
+    feet: tuple[str, ...]
+    layout: KeyframeLayout | None = None
+    hinges: dict[str, tuple[Hinge, ...]] = field(default_factory=dict)
+
+    @property
+    def body_names(self) -> tuple[str, ...]:
+        return tuple(self.model.body(i).name for i in range(1, self.model.nbody))
+
+    @property
+    def num_bodies(self) -> int:
+        return self.model.nbody - 1
+
+    @property
+    def state_size(self) -> int:
+        """Root height, then per body position (3), rotation (4), linear and angular velocity (3, 3)."""
+        return 1 + 13 * self.num_bodies
+
+    @property
+    def action_size(self) -> int:
+        return self.model.nu
+
+    @property
+    def kp(self) -> np.ndarray:
+        return self.model.actuator_gainprm[:, 0].copy()
+
+    @property
+    def kd(self) -> np.ndarray:
+        return -self.model.actuator_biasprm[:, 2].copy()
+
+    @property
+    def total_mass(self) -> float:
+        return float(self.model.body_mass[1:].sum())
+
+    def standing_height(self, qpos: np.ndarray | None = None) -> float:
+        """Top of the highest geom minus bottom of the lowest (metres), at ``qpos`` (default
+        the model's rest pose)."""
+        data = mujoco.MjData(self.model)
+        if qpos is not None:
+            data.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, data)
+        lo, hi = geom_z_extent(self.model, data)
+        return float(hi.max() - lo.min())
+
+    def body_id(self, name: str) -> int:
+        i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)
+        if i < 0:
+            raise KeyError(f"character {self.name!r} has no body {name!r}")
+        return i
+
+
+def geom_z_extent(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest world z (ngeom,) of each geom, exact for spheres, capsules, boxes,
+    cylinders and ellipsoids; planes are left out (+inf, -inf)."""
+    rz = data.geom_xmat.reshape(-1, 3, 3)[:, 2, :]  # world z of each geom axis
+    size = model.geom_size
+    t = model.geom_type
+    reach = np.zeros(model.ngeom)
+    G = mujoco.mjtGeom
+    sphere = t == G.mjGEOM_SPHERE
+    reach[sphere] = size[sphere, 0]
+    cap = t == G.mjGEOM_CAPSULE
+    reach[cap] = np.abs(rz[cap, 2]) * size[cap, 1] + size[cap, 0]
+    box = t == G.mjGEOM_BOX
+    reach[box] = (np.abs(rz[box]) * size[box]).sum(axis=1)
+    cyl = t == G.mjGEOM_CYLINDER
+    reach[cyl] = np.abs(rz[cyl, 2]) * size[cyl, 1] + size[cyl, 0] * np.sqrt(np.clip(1 - rz[cyl, 2] ** 2, 0, 1))
+    ell = t == G.mjGEOM_ELLIPSOID
+    reach[ell] = np.sqrt(((rz[ell] * size[ell]) ** 2).sum(axis=1))
+    z = data.geom_xpos[:, 2]
+    lo, hi = z - reach, z + reach
+    plane = t == G.mjGEOM_PLANE
+    lo[plane], hi[plane] = np.inf, -np.inf
+    return lo, hi
+
+
+def hinges_for_layout(model: mujoco.MjModel, layout: KeyframeLayout) -> dict[str, tuple[Hinge, ...]]:
+    """Each layout joint's hinges: a body named after the joint holding 3 hinges (spherical),
+    1 (revolute) or none (fixed); the root holds a free joint. Raises ValueError on a mismatch."""
+    out: dict[str, tuple[Hinge, ...]] = {}
+    expected = {"root": None, "spherical": 3, "revolute": 1, "fixed": 0}
+    for name, kind in zip(layout.joint_names, layout.kinds):
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+        if b < 0:
+            raise ValueError(f"keyframe joint {name!r} has no body of that name in the model")
+        first, count = model.body_jntadr[b], model.body_jntnum[b]
+        joints = list(range(first, first + count)) if count > 0 else []
+        if kind == "root":
+            if len(joints) != 1 or model.jnt_type[joints[0]] != mujoco.mjtJoint.mjJNT_FREE:
+                raise ValueError(f"keyframe root {name!r} must hold one free joint")
+            out[name] = ()
+            continue
+        if len(joints) != expected[kind] or any(model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE for j in joints):
+            raise ValueError(f"keyframe joint {name!r} is {kind} but its body has {len(joints)} joints "
+                             f"(expected {expected[kind]} hinges)")
+        out[name] = tuple(Hinge(model.joint(j).name, int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j]),
+                                model.jnt_axis[j].copy()) for j in joints)
+    return out
