@@ -7,6 +7,8 @@ from __future__ import annotations
 import importlib
 
 from .character import Character, Hinge, geom_z_extent, hinges_for_layout
+from .character_motion import (CharacterMotion, clip_from_qpos, finite_difference_qvel, motion_from_clip,
+                               qpos_from_clip)
 
 NAMES = ("humanoid", "biped", "trex", "ant")
 
@@ -23,4 +25,5 @@ def load(name: str) -> Character:
                      layout=layout, hinges=hinges)
 
 
-__all__ = ["Character", "Hinge", "NAMES", "load", "geom_z_extent", "hinges_for_layout"]
+__all__ = ["Character", "CharacterMotion", "Hinge", "NAMES", "load", "geom_z_extent", "hinges_for_layout",
+           "clip_from_qpos", "finite_difference_qvel", "motion_from_clip", "qpos_from_clip"]

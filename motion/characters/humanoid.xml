@@ -6,13 +6,15 @@
   Each spherical joint is three hinges (J_y about -y, i.e. DeepMimic's z; J_x; J_z, DeepMimic's
   y), each driven by a position actuator so PD control runs inside MuJoCo's substeps. Knees and
   elbows are one hinge about -y (DeepMimic's z), so their angles keep DeepMimic's sign. Wrists
-  are fixed. Self-collision is off (contype 2, conaffinity 1 collides only with the ground).
+  are fixed. As in DeepMimic, only knees and elbows have hard joint limits; a spherical joint's
+  ranges bound its PD targets (ctrlrange) and the retargeter, not the physics: DeepMimic's own
+  clips leave them (its run by 0.52 rad at the shoulders). Self-collision is off (contype 2, conaffinity 1 collides only with the ground).
 -->
 <mujoco model="humanoid">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.0016666667" integrator="implicitfast"/>
   <default>
-    <joint type="hinge" damping="0" armature="0.01" limited="true"/>
+    <joint type="hinge" damping="0" armature="0.01" limited="false"/>
     <geom contype="2" conaffinity="1" condim="3" friction="0.9 0.005 0.0001" rgba="0.47 0.55 0.69 1"/>
     <position forcelimited="true" ctrllimited="true"/>
   </default>
@@ -43,7 +45,7 @@
           <joint name="right_shoulder_z" axis="0 0 1" range="-1.5 1.5"/>
           <geom name="right_shoulder" type="capsule" size="0.045" fromto="0 0 -0.05 0 0 -0.23" mass="1.5"/>
           <body name="right_elbow" pos="0 0 -0.274788">
-            <joint name="right_elbow" axis="0 -1 0" range="0 3.14"/>
+            <joint name="right_elbow" limited="true" axis="0 -1 0" range="0 3.14"/>
             <geom name="right_elbow" type="capsule" size="0.04" fromto="0 0 -0.0525 0 0 -0.1875" mass="1"/>
             <body name="right_wrist" pos="0 0 -0.258947">
               <geom name="right_wrist" type="sphere" size="0.04" mass="0.5"/>
@@ -56,7 +58,7 @@
           <joint name="left_shoulder_z" axis="0 0 1" range="-1.5 1.5"/>
           <geom name="left_shoulder" type="capsule" size="0.045" fromto="0 0 -0.05 0 0 -0.23" mass="1.5"/>
           <body name="left_elbow" pos="0 0 -0.274788">
-            <joint name="left_elbow" axis="0 -1 0" range="0 3.14"/>
+            <joint name="left_elbow" limited="true" axis="0 -1 0" range="0 3.14"/>
             <geom name="left_elbow" type="capsule" size="0.04" fromto="0 0 -0.0525 0 0 -0.1875" mass="1"/>
             <body name="left_wrist" pos="0 0 -0.258947">
               <geom name="left_wrist" type="sphere" size="0.04" mass="0.5"/>
@@ -70,7 +72,7 @@
         <joint name="right_hip_z" axis="0 0 1" range="-1 1"/>
         <geom name="right_hip" type="capsule" size="0.055" fromto="0 0 -0.06 0 0 -0.36" mass="4.5"/>
         <body name="right_knee" pos="0 0 -0.421546">
-          <joint name="right_knee" axis="0 -1 0" range="-3.14 0"/>
+          <joint name="right_knee" limited="true" axis="0 -1 0" range="-3.14 0"/>
           <geom name="right_knee" type="capsule" size="0.05" fromto="0 0 -0.045 0 0 -0.355" mass="3"/>
           <body name="right_ankle" pos="0 0 -0.40987">
             <joint name="right_ankle_y" axis="0 -1 0" range="-1.57 1.57"/>
@@ -86,7 +88,7 @@
         <joint name="left_hip_z" axis="0 0 1" range="-1 1"/>
         <geom name="left_hip" type="capsule" size="0.055" fromto="0 0 -0.06 0 0 -0.36" mass="4.5"/>
         <body name="left_knee" pos="0 0 -0.421546">
-          <joint name="left_knee" axis="0 -1 0" range="-3.14 0"/>
+          <joint name="left_knee" limited="true" axis="0 -1 0" range="-3.14 0"/>
           <geom name="left_knee" type="capsule" size="0.05" fromto="0 0 -0.045 0 0 -0.355" mass="3"/>
           <body name="left_ankle" pos="0 0 -0.40987">
             <joint name="left_ankle_y" axis="0 -1 0" range="-1.57 1.57"/>
