@@ -57,11 +57,13 @@ def load_clip(path: str | Path) -> Clip:
         if isinstance(e, FileNotFoundError):
             raise
         raise MotionFormatError(path, f"not a primo clip file ({e})") from None
+    found = str(data.get("format", ""))
+    if found != FORMAT:
+        hint = "; it is a character motion (qpos), e.g. from `primo retarget`" if found.startswith("primo.character_motion") else ""
+        raise MotionFormatError(path, f"format {found!r} is not a clip ({FORMAT!r}){hint}", field="format")
     missing = [k for k in _REQUIRED if k not in data]
     if missing:
         raise MotionFormatError(path, f"missing arrays {', '.join(missing)}", field=missing[0])
-    if str(data["format"]) != FORMAT:
-        raise MotionFormatError(path, f"format {str(data['format'])!r} is not {FORMAT!r}", field="format")
     try:
         sk = Skeleton(tuple(str(n) for n in data["joint_names"]), data["parents"], data["offsets"],
                       [tuple(str(c).split()) for c in data["channels"]],

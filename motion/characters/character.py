@@ -79,6 +79,23 @@ class Character:
         lo, hi = geom_z_extent(self.model, data)
         return float(hi.max() - lo.min())
 
+    def forward_kinematics(self, qpos: np.ndarray) -> dict[str, np.ndarray]:
+        """MuJoCo's kinematics of every frame of ``qpos`` (F, nq) at once, on a
+        ``mujoco.batch.Batch`` of F simulations. Returns world ``xpos`` (F, nbody, 3),
+        ``xquat`` (F, nbody, 4), ``geom_xpos`` (F, ngeom, 3), ``geom_xmat`` (F, ngeom, 9)."""
+        from mujoco import batch
+
+        qpos = np.asarray(qpos, dtype=np.float64).reshape(-1, self.model.nq)
+        if len(qpos) == 0:
+            m = self.model
+            return {"xpos": np.zeros((0, m.nbody, 3)), "xquat": np.zeros((0, m.nbody, 4)),
+                    "geom_xpos": np.zeros((0, m.ngeom, 3)), "geom_xmat": np.zeros((0, m.ngeom, 9))}
+        sims = batch.Batch(self.model, nsim=len(qpos), nthread=0)
+        fields = {k: sims.bind(k) for k in ("xpos", "xquat", "geom_xpos", "geom_xmat")}
+        sims.bind("qpos")[:] = qpos
+        sims.forward(stage=mujoco.mjtStage.mjSTAGE_POS)
+        return {k: np.array(v) for k, v in fields.items()}
+
     def body_id(self, name: str) -> int:
         i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)
         if i < 0:
@@ -86,29 +103,27 @@ class Character:
         return i
 
 
-def geom_z_extent(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-    """Lowest and highest world z (ngeom,) of each geom, exact for spheres, capsules, boxes,
-    cylinders and ellipsoids; planes are left out (+inf, -inf)."""
-    rz = data.geom_xmat.reshape(-1, 3, 3)[:, 2, :]  # world z of each geom axis
-    size = model.geom_size
+def geom_z_extent(model: mujoco.MjModel, data: mujoco.MjData | None = None, *,
+                  geom_xpos: np.ndarray | None = None, geom_xmat: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest world z (..., ngeom) of each geom, exact for spheres, capsules,
+    boxes, cylinders and ellipsoids; planes are left out (+inf, -inf). From ``data`` or from
+    ``geom_xpos`` (..., ngeom, 3) and ``geom_xmat`` (..., ngeom, 9) of many frames."""
+    if data is not None:
+        geom_xpos, geom_xmat = data.geom_xpos, data.geom_xmat
+    rz = geom_xmat.reshape(geom_xmat.shape[:-1] + (3, 3))[..., 2, :]  # world z of each geom axis
+    size = np.broadcast_to(model.geom_size, rz.shape)
     t = model.geom_type
-    reach = np.zeros(model.ngeom)
     G = mujoco.mjtGeom
-    sphere = t == G.mjGEOM_SPHERE
-    reach[sphere] = size[sphere, 0]
-    cap = t == G.mjGEOM_CAPSULE
-    reach[cap] = np.abs(rz[cap, 2]) * size[cap, 1] + size[cap, 0]
-    box = t == G.mjGEOM_BOX
-    reach[box] = (np.abs(rz[box]) * size[box]).sum(axis=1)
-    cyl = t == G.mjGEOM_CYLINDER
-    reach[cyl] = np.abs(rz[cyl, 2]) * size[cyl, 1] + size[cyl, 0] * np.sqrt(np.clip(1 - rz[cyl, 2] ** 2, 0, 1))
-    ell = t == G.mjGEOM_ELLIPSOID
-    reach[ell] = np.sqrt(((rz[ell] * size[ell]) ** 2).sum(axis=1))
-    z = data.geom_xpos[:, 2]
-    lo, hi = z - reach, z + reach
-    plane = t == G.mjGEOM_PLANE
-    lo[plane], hi[plane] = np.inf, -np.inf
-    return lo, hi
+    r, half = size[..., 0], size[..., 1]
+    reach = np.select(
+        [t == int(G.mjGEOM_SPHERE), t == int(G.mjGEOM_CAPSULE), t == int(G.mjGEOM_BOX),
+         t == int(G.mjGEOM_CYLINDER), t == int(G.mjGEOM_ELLIPSOID)],
+        [r, np.abs(rz[..., 2]) * half + r, (np.abs(rz) * size).sum(axis=-1),
+         np.abs(rz[..., 2]) * half + r * np.sqrt(np.clip(1 - rz[..., 2] ** 2, 0, 1)),
+         np.sqrt(((rz * size) ** 2).sum(axis=-1))], default=0.0)
+    z = geom_xpos[..., 2]
+    plane = t == int(G.mjGEOM_PLANE)
+    return np.where(plane, np.inf, z - reach), np.where(plane, -np.inf, z + reach)
 
 
 def hinges_for_layout(model: mujoco.MjModel, layout: KeyframeLayout) -> dict[str, tuple[Hinge, ...]]:

@@ -120,7 +120,7 @@ def finite_difference_qvel(model: mujoco.MjModel, qpos: np.ndarray, fps: float) 
     return qvel
 
 
-def _hinge_angles(q: np.ndarray, axes: np.ndarray) -> np.ndarray:
+def hinge_angles(q: np.ndarray, axes: np.ndarray) -> np.ndarray:
     """Angles (F, n) of n hinges about unit ``axes`` (n, 3) (each +-x, +-y or +-z, distinct)
     composed intrinsically, that make rotations ``q`` (F, 4)."""
     letters = "".join("XYZ"[int(np.argmax(np.abs(a)))] for a in axes)
@@ -161,7 +161,7 @@ def qpos_from_clip(character: Character, clip: Clip) -> np.ndarray:
             continue
         # Hinges turn the body after its fixed frame: local = body_quat * hinge rotations.
         local = quat.multiply(quat.conjugate(model.body_quat[body]), local)
-        angles = np.unwrap(_hinge_angles(local, np.array([h.axis for h in hinges])), axis=0)
+        angles = np.unwrap(hinge_angles(local, np.array([h.axis for h in hinges])), axis=0)
         for h, a in zip(hinges, angles.T):
             qpos[:, h.qpos] = a
     return qpos
