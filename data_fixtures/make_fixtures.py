@@ -5,6 +5,9 @@
   ZXY), with End Sites and a 0-channel toe joint: the shape of a typical mocap export.
 - ``humanoid_wave.json``: keyframes of DeepMimic's humanoid (its 44-number layout, metres,
   y-up, facing +x) raising the right arm and waving, with keyframes of varying duration.
+- ``humanoid/``: a walking-and-turning corpus for the humanoid, in its keyframe format: a
+  straight walk and turns left and right at two rates, from the planted-feet planner in
+  ``gait.py`` solved onto the humanoid's own bone lengths (feet neither slide nor sink).
 
 Everything is computed from the constants below; the output is byte-for-byte reproducible
 (a test regenerates both files and compares).
@@ -19,10 +22,24 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT.parent))
+sys.path.insert(0, str(ROOT))
 
+from gait import Gait, plan, two_link_knee  # noqa: E402
 from motion import Clip, Skeleton, save_bvh  # noqa: E402
+from motion import characters  # noqa: E402
 from motion import quaternion as quat  # noqa: E402
+from motion.characters import CharacterMotion, finite_difference_qvel  # noqa: E402
 from primo.files import atomic_write_text  # noqa: E402
+from retarget.solve import solve_humanoid  # noqa: E402
+
+#: name -> (speed m/s, turn rate rad/s, seconds)
+HUMANOID_CORPUS = {
+    "walk": (0.8, 0.0, 4.0),
+    "turn_left_slow": (0.8, 0.4, 4.0),
+    "turn_left_fast": (0.7, 0.9, 4.0),
+    "turn_right_slow": (0.8, -0.4, 4.0),
+    "turn_right_fast": (0.7, -0.9, 4.0),
+}
 
 LIMB = ("Zrotation", "Xrotation", "Yrotation")
 SPINE = ("Yrotation", "Xrotation", "Zrotation")
@@ -104,12 +121,61 @@ def humanoid_wave() -> dict:
     return {"Loop": "none", "Frames": frames}
 
 
+def _yaw_rotate(yaw: np.ndarray, v) -> np.ndarray:
+    """Vectors v (3,) or (F, 3) in a frame yawed by ``yaw`` (F,) expressed in the world."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    v = np.broadcast_to(np.asarray(v, dtype=float), yaw.shape + (3,))
+    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=-1)
+
+
+def humanoid_walk(speed: float, turn_rate: float, seconds: float, fps: float = 30.0) -> CharacterMotion:
+    """A planted-feet walk on the humanoid: joint positions from the gait plan, placed with the
+    humanoid's own bone lengths, solved into hinge angles by the retargeter's solver."""
+    human = characters.load("humanoid")
+    x = human.forward_kinematics(human.model.qpos0[None])["xpos"][0]
+    bone = lambda a, b: float(np.linalg.norm(x[human.body_id(b)] - x[human.body_id(a)]))  # noqa: E731
+    thigh, shin = bone("left_hip", "left_knee"), bone("left_knee", "left_ankle")
+    g = Gait(speed=speed, turn_rate=turn_rate, hip_width=float(human.model.body_pos[human.body_id("left_hip"), 1]))
+    p = plan(g, seconds, fps)
+    F = len(p.times)
+    pelvis_yaw = p.yaw + 0.06 * np.sin(2 * np.pi * p.times / g.cycle)   # pelvis turns with the stride
+    chest_yaw = p.yaw - 0.05 * np.sin(2 * np.pi * p.times / g.cycle)    # shoulders counter-rotate
+    pos = {"pelvis": p.pelvis}
+    body = lambda name: human.model.body_pos[human.body_id(name)]  # noqa: E731
+    pos["chest"] = p.pelvis + _yaw_rotate(pelvis_yaw, body("chest"))
+    pos["neck"] = pos["chest"] + _yaw_rotate(chest_yaw, body("neck"))
+    pos["head"] = pos["neck"] + np.array([0.0, 0.0, 0.175])
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        hip = p.pelvis + _yaw_rotate(pelvis_yaw, body(f"{side}_hip"))
+        ankle = p.ankle[side]
+        forward = _yaw_rotate(p.foot_yaw[side], [1.0, 0.0, 0.0])
+        pos[f"{side}_hip"], pos[f"{side}_ankle"] = hip, ankle
+        pos[f"{side}_knee"] = two_link_knee(hip, ankle, forward, thigh, shin)
+        pos[f"{side}_toe"] = ankle + 0.12 * forward
+        # Arms swing against the leg of their side; elbows stay a little bent.
+        swing = -0.35 * sign * np.sin(2 * np.pi * p.times / g.cycle)
+        shoulder = pos["chest"] + _yaw_rotate(chest_yaw, body(f"{side}_shoulder"))
+        upper = _yaw_rotate(chest_yaw, np.stack([np.sin(swing), np.zeros(F), -np.cos(swing)], axis=-1))
+        fore = _yaw_rotate(chest_yaw, np.stack([np.sin(swing + 0.35), np.zeros(F), -np.cos(swing + 0.35)], axis=-1))
+        pos[f"{side}_shoulder"] = shoulder
+        pos[f"{side}_elbow"] = shoulder + bone(f"{side}_shoulder", f"{side}_elbow") * upper
+        pos[f"{side}_wrist"] = pos[f"{side}_elbow"] + bone(f"{side}_elbow", f"{side}_wrist") * fore
+    roles = {r: i for i, r in enumerate(pos)}
+    qpos, _ = solve_humanoid(human, np.stack(list(pos.values()), axis=1), roles)
+    return CharacterMotion("humanoid", qpos, finite_difference_qvel(human.model, qpos, fps), fps, "primo gait planner")
+
+
 def main() -> None:
     save_bvh(walk_cycle(), ROOT / "walk_cycle.bvh")
     doc = humanoid_wave()
     text = '{\n"Loop": "none",\n"Frames": [\n' + ",\n".join(json.dumps(f) for f in doc["Frames"]) + "\n]\n}\n"
     atomic_write_text(ROOT / "humanoid_wave.json", text)
-    print(f"wrote {ROOT / 'walk_cycle.bvh'} and {ROOT / 'humanoid_wave.json'}")
+    human = characters.load("humanoid")
+    (ROOT / "humanoid").mkdir(exist_ok=True)
+    for name, (speed, turn, seconds) in HUMANOID_CORPUS.items():
+        humanoid_walk(speed, turn, seconds).save(ROOT / "humanoid" / f"{name}.json", human)
+    print(f"wrote {ROOT / 'walk_cycle.bvh'}, {ROOT / 'humanoid_wave.json'} and {len(HUMANOID_CORPUS)} clips in "
+          f"{ROOT / 'humanoid'}")
 
 
 if __name__ == "__main__":

@@ -6,13 +6,15 @@ from conftest import REPO
 
 
 def test_fixtures_regenerate_identically(tmp_path):
-    script = REPO / "data_fixtures" / "make_fixtures.py"
     copy = tmp_path / "data_fixtures"
     copy.mkdir()
-    (copy / "make_fixtures.py").write_text(script.read_text())
+    for source in ("make_fixtures.py", "gait.py"):
+        (copy / source).write_text((REPO / "data_fixtures" / source).read_text())
     env_path = str(REPO)
     r = subprocess.run([sys.executable, str(copy / "make_fixtures.py")], capture_output=True, text=True,
                        env={"PYTHONPATH": env_path, "PATH": "/usr/bin:/bin"})
     assert r.returncode == 0, r.stderr
-    for name in ("walk_cycle.bvh", "humanoid_wave.json"):
+    names = ["walk_cycle.bvh", "humanoid_wave.json"] + [f"humanoid/{p.name}" for p in (REPO / "data_fixtures" / "humanoid").glob("*.json")]
+    assert len(names) == 7
+    for name in names:
         assert (copy / name).read_bytes() == (REPO / "data_fixtures" / name).read_bytes(), name
