@@ -83,12 +83,18 @@ LAYOUTS: dict[str, KeyframeLayout] = {"humanoid": HUMANOID}
 
 
 def get_layout(layout: str | KeyframeLayout) -> KeyframeLayout:
+    """A layout object, or one by name: "humanoid" here, or any character's (biped, trex)."""
     if isinstance(layout, KeyframeLayout):
         return layout
-    try:
+    if layout in LAYOUTS:
         return LAYOUTS[layout]
-    except KeyError:
-        raise ValueError(f"unknown keyframe layout {layout!r}; known: {', '.join(LAYOUTS)}") from None
+    from . import characters  # the characters own their layouts; imported late, they import this module
+
+    found = characters.layout(layout) if layout in characters.NAMES else None
+    if found is None:
+        known = sorted(set(LAYOUTS) | {n for n in characters.NAMES if characters.layout(n) is not None})
+        raise ValueError(f"unknown keyframe layout {layout!r}; known: {', '.join(known)}")
+    return found
 
 
 def _unit(path, q: np.ndarray, where: str) -> np.ndarray:

@@ -13,6 +13,13 @@ from .character_motion import (CharacterMotion, clip_from_qpos, finite_differenc
 NAMES = ("humanoid", "biped", "trex", "ant")
 
 
+def layout(name: str):
+    """Character ``name``'s keyframe layout (a ``KeyframeLayout``), or None (the Ant)."""
+    if name not in NAMES:
+        raise ValueError(f"unknown character {name!r}; expected one of {', '.join(NAMES)}")
+    return getattr(importlib.import_module(f"{__name__}.{name}"), "LAYOUT", None)
+
+
 def load(name: str) -> Character:
     """Compile character ``name`` ("humanoid", "biped", "trex" or "ant")."""
     if name not in NAMES:
@@ -25,5 +32,5 @@ def load(name: str) -> Character:
                      layout=layout, hinges=hinges)
 
 
-__all__ = ["Character", "CharacterMotion", "Hinge", "NAMES", "load", "geom_z_extent", "hinges_for_layout",
+__all__ = ["layout", "Character", "CharacterMotion", "Hinge", "NAMES", "load", "geom_z_extent", "hinges_for_layout",
            "clip_from_qpos", "finite_difference_qvel", "motion_from_clip", "qpos_from_clip"]

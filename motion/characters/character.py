@@ -30,7 +30,8 @@ class Character:
     feet: bodies allowed to touch the ground (any other contact ends an episode).
     layout: the character's keyframe format (DeepMimic-style, y-up), or None.
     hinges: per keyframe joint, its hinges in the order MuJoCo composes them (intrinsic).
-    kp, kd: (nu,) PD gains of the position actuators (N m / rad, N m s / rad).
+    Properties read off the model: ``kp``, ``kd`` (nu,) PD gains of the position actuators
+    (N m / rad, N m s / rad), ``state_size``, ``action_size``, ``total_mass``.
     """
 
     name: str
@@ -126,12 +127,28 @@ def geom_z_extent(model: mujoco.MjModel, data: mujoco.MjData | None = None, *,
     return np.where(plane, np.inf, z - reach), np.where(plane, -np.inf, z + reach)
 
 
+SPHERICAL_AXES = ((0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0))  # J_y, J_x, J_z
+REVOLUTE_AXIS = (0.0, -1.0, 0.0)  # DeepMimic's revolute joints turn about their z: MuJoCo's -y
+
+
 def hinges_for_layout(model: mujoco.MjModel, layout: KeyframeLayout) -> dict[str, tuple[Hinge, ...]]:
-    """Each layout joint's hinges: a body named after the joint holding 3 hinges (spherical),
-    1 (revolute) or none (fixed); the root holds a free joint. Raises ValueError on a mismatch."""
+    """Each layout joint's hinges, checking the model against the layout: a body named after
+    each joint, parented as the layout says, at the layout's offset (turned from y-up to z-up);
+    spherical joints hold three hinges about -y, x, z in that order, revolute ones one hinge
+    about -y, fixed ones none; the root holds a free joint. Raises ValueError on a mismatch."""
     out: dict[str, tuple[Hinge, ...]] = {}
     expected = {"root": None, "spherical": 3, "revolute": 1, "fixed": 0}
-    for name, kind in zip(layout.joint_names, layout.kinds):
+    for i, (name, kind) in enumerate(zip(layout.joint_names, layout.kinds)):
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+        if b >= 0 and layout.parents[i] >= 0:
+            parent = model.body(int(model.body_parentid[b])).name
+            if parent != layout.joint_names[layout.parents[i]]:
+                raise ValueError(f"keyframe joint {name!r}: its body's parent is {parent!r}, the layout says "
+                                 f"{layout.joint_names[layout.parents[i]]!r}")
+            x, y, z = layout.offsets[i]
+            if not np.allclose(model.body_pos[b], (x, -z, y), atol=1e-9):
+                raise ValueError(f"keyframe joint {name!r}: body at {model.body_pos[b]} but the layout's offset "
+                                 f"{layout.offsets[i]} (y-up) is {(x, -z, y)} z-up")
         b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
         if b < 0:
             raise ValueError(f"keyframe joint {name!r} has no body of that name in the model")
@@ -145,6 +162,11 @@ def hinges_for_layout(model: mujoco.MjModel, layout: KeyframeLayout) -> dict[str
         if len(joints) != expected[kind] or any(model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE for j in joints):
             raise ValueError(f"keyframe joint {name!r} is {kind} but its body has {len(joints)} joints "
                              f"(expected {expected[kind]} hinges)")
+        axes = SPHERICAL_AXES if kind == "spherical" else (REVOLUTE_AXIS,) if kind == "revolute" else ()
+        got = np.array([model.jnt_axis[j] for j in joints]).reshape(len(joints), 3)
+        if not np.allclose(got, np.array(axes).reshape(len(joints), 3)):
+            raise ValueError(f"keyframe joint {name!r}: hinge axes {[tuple(model.jnt_axis[j]) for j in joints]} "
+                             f"are not the {kind} convention {axes}")
         out[name] = tuple(Hinge(model.joint(j).name, int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j]),
                                 model.jnt_axis[j].copy()) for j in joints)
     return out

@@ -1,8 +1,30 @@
+<!--
+  primo's T-Rex: a 20-body, 54.5 kg, 1.66 m theropod matching the MCP paper's Table 3 (Peng et
+  al. 2019): 55 DoF (free root + 49 hinges), 49 position actuators, state 1 + 13 x 20 = 261.
+  Our own design (the paper's model is not published): z-up, metres, x forward, y left.
+
+  Bodies (hinges): root = pelvis (free), torso (3), neck1 (3), neck2 (3), head (3), right_arm /
+  left_arm (3 each), tail1..tail5 (3 each), and per leg thigh (3, hip), shin (1, knee),
+  metatarsus (1, ankle), toe (3, the foot on the ground): 9 x 3 + 2 x 3 + 2 x (3 + 1 + 1 + 3) = 49.
+  Joint conventions are the humanoid's: a spherical joint is three hinges J_y (about -y, the
+  keyframe frame's z), J_x, J_z; a revolute one is one hinge about -y; body frames are unrotated.
+  As the humanoid's (and DeepMimic's), only the revolute joints (knees, ankles) have hard limits;
+  a spherical joint's ranges bound its PD targets (ctrlrange) and the retargeter, not the physics.
+
+  Rest pose (all hinges 0): body horizontal with the hip at 1.02 m, neck raised so the top of the
+  head is 1.66 m, a long tail sloping slightly down for balance, digitigrade zig-zag legs (femur
+  forward, tibia back, metatarsus forward) standing on flat toe boxes whose bottoms are at z = 0.
+  The ankles and toe joints sit close under the centre of mass (x ~0.107 m), so standing needs
+  little torque and the character stands with its PD targets at zero.
+
+  Self-collision is off (contype 2, conaffinity 1 collides only with the ground). Gains: see
+  trex.py. Torque limits (forcerange) and ctrlrange = joint range are in the actuator list.
+-->
 <mujoco model="trex">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.0016666667" integrator="implicitfast"/>
   <default>
-    <joint type="hinge" damping="0" armature="0.01" limited="true"/>
+    <joint type="hinge" damping="0" armature="0.01" limited="false"/>
     <geom contype="2" conaffinity="1" condim="3" friction="0.9 0.005 0.0001" rgba="0.45 0.6 0.4 1"/>
     <position forcelimited="true" ctrllimited="true"/>
   </default>
@@ -15,7 +37,9 @@
     <geom name="floor" type="plane" size="0 0 0.05" material="grid" contype="1" conaffinity="2"/>
     <body name="root" pos="0 0 1.02">
       <freejoint name="root"/>
+      <!-- The pelvis: hips, spine and tail hang from it. -->
       <geom name="root" type="ellipsoid" size="0.17 0.13 0.13" pos="0 0 0.02" mass="10"/>
+      <!-- Spine, S-raised neck and head; the head's top is the standing height. -->
       <body name="torso" pos="0.12 0 0.04">
         <joint name="torso_y" axis="0 -1 0" range="-0.6 0.6"/>
         <joint name="torso_x" axis="1 0 0" range="-0.4 0.4"/>
@@ -39,6 +63,7 @@
             </body>
           </body>
         </body>
+        <!-- Vestigial forelimbs; x and z ranges mirror between the sides. -->
         <body name="right_arm" pos="0.24 -0.13 -0.06">
           <joint name="right_arm_y" axis="0 -1 0" range="-1 1.5"/>
           <joint name="right_arm_x" axis="1 0 0" range="-1 0.5"/>
@@ -52,6 +77,7 @@
           <geom name="left_arm" type="capsule" size="0.025" fromto="0 0 0 0.1 0 -0.12" mass="0.3"/>
         </body>
       </body>
+      <!-- The tail: five tapering segments, the counterweight of the body ahead of the hips. -->
       <body name="tail1" pos="-0.15 0 0.02">
         <joint name="tail1_y" axis="0 -1 0" range="-0.5 0.5"/>
         <joint name="tail1_x" axis="1 0 0" range="-0.3 0.3"/>
@@ -82,16 +108,18 @@
           </body>
         </body>
       </body>
+      <!-- Legs: femur forward, tibia back, metatarsus forward (digitigrade); the toe box is the foot.
+           Knees flex with negative angles, ankles with positive ones. -->
       <body name="right_thigh" pos="0.03 -0.13 -0.02">
         <joint name="right_thigh_y" axis="0 -1 0" range="-1 1.6"/>
         <joint name="right_thigh_x" axis="1 0 0" range="-0.8 0.4"/>
         <joint name="right_thigh_z" axis="0 0 1" range="-0.6 0.3"/>
         <geom name="right_thigh" type="capsule" size="0.075" fromto="0 0 0 0.115 0 -0.36" mass="5"/>
         <body name="right_shin" pos="0.12 0 -0.38">
-          <joint name="right_shin" axis="0 -1 0" range="-1.6 0.45"/>
+          <joint name="right_shin" limited="true" axis="0 -1 0" range="-1.6 0.45"/>
           <geom name="right_shin" type="capsule" size="0.045" fromto="0 0 0 -0.066 0 -0.36" mass="2.5"/>
           <body name="right_metatarsus" pos="-0.07 0 -0.38">
-            <joint name="right_metatarsus" axis="0 -1 0" range="-0.3 1.6"/>
+            <joint name="right_metatarsus" limited="true" axis="0 -1 0" range="-0.3 1.6"/>
             <geom name="right_metatarsus" type="capsule" size="0.035" fromto="0 0 0 0.026 0 -0.17" mass="1"/>
             <body name="right_toe" pos="0.03 0 -0.2">
               <joint name="right_toe_y" axis="0 -1 0" range="-1 1"/>
@@ -108,10 +136,10 @@
         <joint name="left_thigh_z" axis="0 0 1" range="-0.3 0.6"/>
         <geom name="left_thigh" type="capsule" size="0.075" fromto="0 0 0 0.115 0 -0.36" mass="5"/>
         <body name="left_shin" pos="0.12 0 -0.38">
-          <joint name="left_shin" axis="0 -1 0" range="-1.6 0.45"/>
+          <joint name="left_shin" limited="true" axis="0 -1 0" range="-1.6 0.45"/>
           <geom name="left_shin" type="capsule" size="0.045" fromto="0 0 0 -0.066 0 -0.36" mass="2.5"/>
           <body name="left_metatarsus" pos="-0.07 0 -0.38">
-            <joint name="left_metatarsus" axis="0 -1 0" range="-0.3 1.6"/>
+            <joint name="left_metatarsus" limited="true" axis="0 -1 0" range="-0.3 1.6"/>
             <geom name="left_metatarsus" type="capsule" size="0.035" fromto="0 0 0 0.026 0 -0.17" mass="1"/>
             <body name="left_toe" pos="0.03 0 -0.2">
               <joint name="left_toe_y" axis="0 -1 0" range="-1 1"/>
@@ -125,6 +153,7 @@
     </body>
   </worldbody>
   <actuator>
+    <!-- kp, kv = kp / 10, torque limits per joint (trex.py says why); ctrlrange = the joint's range. -->
     <position joint="torso_y" kp="1000" kv="100" forcerange="-300 300" ctrlrange="-0.6 0.6"/>
     <position joint="torso_x" kp="1000" kv="100" forcerange="-300 300" ctrlrange="-0.4 0.4"/>
     <position joint="torso_z" kp="1000" kv="100" forcerange="-300 300" ctrlrange="-0.6 0.6"/>
