@@ -8,9 +8,12 @@
 - ``humanoid/``: a walking-and-turning corpus for the humanoid, in its keyframe format: a
   straight walk and turns left and right at two rates, from the planted-feet planner in
   ``gait.py`` solved onto the humanoid's own bone lengths (feet neither slide nor sink).
+- ``trex/``: the T-Rex's 11 s corpus as in the MCP paper (one forward walk, two left and two
+  right turns, at two clearly different rates each way), in its keyframe format at 30 fps: the
+  same planner with leg IK on the T-Rex's own legs (``trex_gait.py``, which says how).
 
-Everything is computed from the constants below; the output is byte-for-byte reproducible
-(a test regenerates both files and compares).
+Everything is computed from the constants below and in ``trex_gait.py``; the output is
+byte-for-byte reproducible (a test regenerates every file and compares).
 """
 from __future__ import annotations
 
@@ -31,6 +34,7 @@ from motion import quaternion as quat  # noqa: E402
 from motion.characters import CharacterMotion, finite_difference_qvel  # noqa: E402
 from primo.files import atomic_write_text  # noqa: E402
 from retarget.solve import solve_humanoid  # noqa: E402
+from trex_gait import TREX_CORPUS, trex_walk  # noqa: E402
 
 #: name -> (speed m/s, turn rate rad/s, seconds)
 HUMANOID_CORPUS = {
@@ -174,8 +178,12 @@ def main() -> None:
     (ROOT / "humanoid").mkdir(exist_ok=True)
     for name, (speed, turn, seconds) in HUMANOID_CORPUS.items():
         humanoid_walk(speed, turn, seconds).save(ROOT / "humanoid" / f"{name}.json", human)
-    print(f"wrote {ROOT / 'walk_cycle.bvh'}, {ROOT / 'humanoid_wave.json'} and {len(HUMANOID_CORPUS)} clips in "
-          f"{ROOT / 'humanoid'}")
+    trex = characters.load("trex")
+    (ROOT / "trex").mkdir(exist_ok=True)
+    for name, (speed, turn, seconds) in TREX_CORPUS.items():
+        trex_walk(speed, turn, seconds, trex=trex).save(ROOT / "trex" / f"{name}.json", trex)
+    print(f"wrote {ROOT / 'walk_cycle.bvh'}, {ROOT / 'humanoid_wave.json'}, {len(HUMANOID_CORPUS)} clips in "
+          f"{ROOT / 'humanoid'} and {len(TREX_CORPUS)} in {ROOT / 'trex'}")
 
 
 if __name__ == "__main__":

@@ -8,13 +8,14 @@ from conftest import REPO
 def test_fixtures_regenerate_identically(tmp_path):
     copy = tmp_path / "data_fixtures"
     copy.mkdir()
-    for source in ("make_fixtures.py", "gait.py"):
+    for source in ("make_fixtures.py", "gait.py", "trex_gait.py"):
         (copy / source).write_text((REPO / "data_fixtures" / source).read_text())
     env_path = str(REPO)
     r = subprocess.run([sys.executable, str(copy / "make_fixtures.py")], capture_output=True, text=True,
                        env={"PYTHONPATH": env_path, "PATH": "/usr/bin:/bin"})
     assert r.returncode == 0, r.stderr
-    names = ["walk_cycle.bvh", "humanoid_wave.json"] + [f"humanoid/{p.name}" for p in (REPO / "data_fixtures" / "humanoid").glob("*.json")]
-    assert len(names) == 7
+    names = ["walk_cycle.bvh", "humanoid_wave.json"] + [f"{d}/{p.name}" for d in ("humanoid", "trex")
+                                                         for p in (REPO / "data_fixtures" / d).glob("*.json")]
+    assert len(names) == 12
     for name in names:
         assert (copy / name).read_bytes() == (REPO / "data_fixtures" / name).read_bytes(), name
