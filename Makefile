@@ -5,9 +5,16 @@ PY := $(VENV)/bin/python
 PRIMO := $(VENV)/bin/primo
 OUT ?= out
 
-.PHONY: install demo test bench fixtures
+.PHONY: install system-deps demo test bench fixtures
 
-$(VENV)/.installed: pyproject.toml
+# Offscreen rendering (primo render) uses MuJoCo's EGL backend: Debian's Mesa packages.
+system-deps:
+	@if ! ldconfig -p | grep -q 'libEGL.so.1 '; then \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri libosmesa6; \
+	  else echo "offscreen rendering needs Mesa: sudo apt-get install libegl1 libgl1-mesa-dri libosmesa6"; fi; \
+	fi
+
+$(VENV)/.installed: pyproject.toml | system-deps
 	python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet torch==2.13.0
@@ -16,15 +23,23 @@ $(VENV)/.installed: pyproject.toml
 
 install: $(VENV)/.installed
 
-# The main job on bundled data: inspect a bundled BVH, convert it to metres, z-up, 30 fps in
-# primo's clip format, inspect the result and export joint positions for plotting.
+# The main job on bundled data: inspect a bundled BVH and convert it (metres, z-up, 30 fps);
+# retarget it onto the humanoid and the biped; turn the bundled humanoid and T-Rex walking
+# corpora into character motions; render contact sheets of the results into $(OUT)/.
 demo: install
 	mkdir -p $(OUT)
 	$(PRIMO) inspect data_fixtures/walk_cycle.bvh
 	$(PRIMO) convert data_fixtures/walk_cycle.bvh $(OUT)/walk_cycle.npz --units auto --up z --fps 30
-	$(PRIMO) inspect $(OUT)/walk_cycle.npz
 	$(PRIMO) convert $(OUT)/walk_cycle.npz $(OUT)/walk_cycle_positions.csv --positions
-	$(PRIMO) convert data_fixtures/humanoid_wave.json $(OUT)/humanoid_wave.bvh --fps 30
+	$(PRIMO) retarget data_fixtures/walk_cycle.bvh $(OUT)/walk_humanoid.npz --character humanoid
+	$(PRIMO) retarget $(OUT)/walk_humanoid.npz $(OUT)/walk_biped.npz --to biped
+	for clip in data_fixtures/humanoid/*.json; do \
+	  $(PRIMO) retarget $$clip $(OUT)/humanoid_$$(basename $$clip .json).npz --character humanoid || exit 1; done
+	for clip in data_fixtures/trex/*.json; do \
+	  $(PRIMO) retarget $$clip $(OUT)/trex_$$(basename $$clip .json).npz --character trex || exit 1; done
+	$(PRIMO) render $(OUT)/humanoid_turn_left_fast.npz --out $(OUT)/humanoid_turn_left_fast.png
+	$(PRIMO) render $(OUT)/walk_biped.npz --out $(OUT)/walk_biped.png
+	$(PRIMO) render $(OUT)/trex_walk.npz --out $(OUT)/trex_walk.png
 
 test: install
 	$(PY) -m pytest -q

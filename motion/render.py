@@ -44,13 +44,23 @@ MAX_STILLS = 100
 GIF_MAX_FPS = 50.0  # GIF delays are in 1/100 s and players slow anything under 2/100 s down
 CAMERAS = ("follow", "fixed")
 
-# The camera: 30 degrees round from a side view towards the character's front, 18 degrees
-# above the horizon, far enough that the character fills about half the image's height.
+# The camera: 30 degrees round from a side view towards the character's front, 25 degrees
+# above the horizon (which keeps the horizon, and the black behind it, out of the picture:
+# MuJoCo's default field of view is 45 degrees high), far enough that the character fills
+# about 60% of the image's height.
 AZIMUTH_FROM_SIDE = 30.0
-ELEVATION = -18.0
+ELEVATION = -25.0
 DISTANCE_PER_SIZE = 2.0
 FOLLOW_SMOOTHING_S = 0.3  # Gaussian sigma of the followed root position, seconds
 MIN_TRAVEL = 0.5  # metres: less than this and the camera faces the root's mean heading instead
+
+# Light and sky: the characters' one light shines straight down; the headlight lights what
+# the camera sees. Fog of the sky's colour starts past the character and fades the floor out.
+HEADLIGHT_AMBIENT = 0.35
+HEADLIGHT_DIFFUSE = 0.6
+HEADLIGHT_SPECULAR = 0.2
+SKY_RGBA = (0.75, 0.82, 0.9, 1.0)
+FOG_DEPTH_PER_DISTANCE = 4.0
 
 SHEET_BORDER = 2
 SHEET_BORDER_RGB = (235, 235, 235)
@@ -67,42 +77,61 @@ class RenderUnavailableError(OSError):
 
 
 def gl_backend() -> str:
-    """The backend this process renders with: MUJOCO_GL ("egl", "osmesa", "glfw", ...), or
-    "glfw" (a window system) when it is unset."""
-    return os.environ.get("MUJOCO_GL", "").strip().lower() or "glfw"
-
-
-def _install_backend() -> None:
-    """MuJoCo reads MUJOCO_GL when it is first imported; when something imported it before
-    this module chose "egl" (no display), hand its renderer the backend chosen now."""
+    """The backend this process renders with: "egl", "osmesa", or "glfw" (a window system:
+    MUJOCO_GL unset with a display, or "glfw")."""
     from mujoco.rendering.classic import gl_context
 
-    wanted = gl_backend()
-    if getattr(gl_context, "_MUJOCO_GL", wanted) == wanted or wanted not in ("egl", "osmesa"):
-        return
-    if wanted == "egl":
+    name = getattr(gl_context, "_MUJOCO_GL", None)
+    name = os.environ.get("MUJOCO_GL", "") if name is None else name
+    return name.strip().lower() if name.strip().lower() in ("egl", "osmesa") else "glfw"
+
+
+def _use_backend(name: str) -> None:
+    """Hand MuJoCo's renderer the "egl" or "osmesa" context. MuJoCo reads MUJOCO_GL when it
+    is first imported, which may be before this module chose "egl" (no display)."""
+    from mujoco.rendering.classic import gl_context
+
+    if name == "egl":
         from mujoco.egl import GLContext
     else:
         from mujoco.osmesa import GLContext
     gl_context.GLContext = GLContext
-    gl_context._MUJOCO_GL = wanted
+    gl_context._MUJOCO_GL = name
 
 
-def _unavailable(error: BaseException) -> RenderUnavailableError:
-    detail = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+def _wanted_backend() -> str:
+    wanted = os.environ.get("MUJOCO_GL", "").strip().lower()
+    return wanted if wanted in ("egl", "osmesa") else "glfw"
+
+
+def _unavailable(error: BaseException, warned: list, backend: str) -> RenderUnavailableError:
+    import re
+
+    messages = [str(w.message) for w in warned] + [str(error)]
+    detail = next((m.strip().splitlines()[0] for m in messages if m.strip()), type(error).__name__)
+    detail = re.sub(r"^\(\d+\) b'(.*)'$", r"\1", detail)  # glfw's "(65550) b'X11: ...'"
+    setting = os.environ.get("MUJOCO_GL")
     return RenderUnavailableError(
-        f"cannot render: no OpenGL context with MUJOCO_GL={gl_backend()!r} ({detail}); headless Linux needs "
-        f"MUJOCO_GL=egl or MUJOCO_GL=osmesa and the Debian packages {GL_PACKAGES}")
+        f"cannot render: no OpenGL context from {backend} "
+        f"({'MUJOCO_GL=' + setting if setting else 'MUJOCO_GL unset'}: {detail}); to render without a display "
+        f"set MUJOCO_GL=egl or MUJOCO_GL=osmesa, with the Debian packages {GL_PACKAGES}")
 
 
 def _renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
-    try:
-        _install_backend()
-        return mujoco.Renderer(model, height, width)
-    except (ValueError, TypeError):
-        raise
-    except Exception as e:  # ImportError, RuntimeError, EGL and GLFW errors: all "no GL here"
-        raise _unavailable(e) from None
+    """A mujoco.Renderer, or RenderUnavailableError. No second backend is tried after a failure:
+    MuJoCo cannot make a context of another kind once one has failed in the process."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as warned:  # glfw warns instead of raising
+        warnings.simplefilter("always")
+        try:
+            if gl_backend() != _wanted_backend():
+                _use_backend(_wanted_backend())
+            return mujoco.Renderer(model, height, width)
+        except (ValueError, TypeError):
+            raise
+        except Exception as e:  # ImportError, RuntimeError, FatalError, EGL errors: all "no GL here"
+            raise _unavailable(e, warned, gl_backend()) from None
 
 
 _CHECKED: RenderUnavailableError | bool = False
@@ -128,7 +157,7 @@ def check_rendering() -> None:
         _CHECKED = e
         raise
     except Exception as e:  # a context that is made but cannot draw
-        _CHECKED = _unavailable(e)
+        _CHECKED = _unavailable(e, [], gl_backend())
         raise _CHECKED from None
     _CHECKED = True
 
@@ -178,7 +207,8 @@ def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
     head = 2 * x[0] - x[1:n + 1][::-1]
     tail = 2 * x[-1] - x[-n - 1:-1][::-1]
     padded = np.concatenate([head, x, tail])
-    return gaussian_filter1d(padded, sigma, axis=0, mode="nearest")[n:n + len(x)]
+    # The kernel reaches no further than the padding (short clips get a shorter one).
+    return gaussian_filter1d(padded, sigma, axis=0, mode="nearest", truncate=n / sigma)[n:n + len(x)]
 
 
 def camera_track(character: Character, qpos: np.ndarray, fps: float = 30.0, camera: str = "follow",
@@ -190,6 +220,8 @@ def camera_track(character: Character, qpos: np.ndarray, fps: float = 30.0, came
         raise ValueError(f"unknown camera {camera!r}; expected one of {', '.join(CAMERAS)}")
     qpos = np.asarray(qpos, dtype=np.float64).reshape(-1, character.model.nq)
     F = len(qpos)
+    if F == 0:
+        raise ValueError("no frames to render")
     m = character.model
     fk = character.forward_kinematics(qpos)
     root = fk["xpos"][:, root_body(character)]
@@ -208,17 +240,17 @@ def camera_track(character: Character, qpos: np.ndarray, fps: float = 30.0, came
 
     # Face the side of the overall direction of travel (or of the root's mean heading when the
     # motion stays in place), turned a little towards the front.
-    travel = xy[-1] - xy[0] if F else np.zeros(2)
+    travel = xy[-1] - xy[0]
     if np.linalg.norm(travel) >= MIN_TRAVEL:
         heading = math.degrees(math.atan2(travel[1], travel[0]))
     else:
-        w, x, y, zq = fk["xquat"][:, root_body(character)].T if F else np.array([[1.0], [0], [0], [0]])
+        w, x, y, zq = fk["xquat"][:, root_body(character)].T
         fwd = np.stack([1 - 2 * (y * y + zq * zq), 2 * (x * y + w * zq)], axis=-1).mean(axis=0)
         heading = math.degrees(math.atan2(fwd[1], fwd[0])) if np.linalg.norm(fwd) > 1e-6 else 0.0
     azimuth = (heading + 90.0 + AZIMUTH_FROM_SIDE + 180.0) % 360.0 - 180.0
 
-    lookat = np.concatenate([xy, z[:, None]], axis=1) if F else np.zeros((0, 3))
-    if camera == "fixed" and F:
+    lookat = np.concatenate([xy, z[:, None]], axis=1)
+    if camera == "fixed":
         lo, hi = lookat.min(axis=0), lookat.max(axis=0)
         centre = 0.5 * (lo + hi)
         a = math.radians(azimuth)
@@ -242,21 +274,28 @@ def _check_size(width: int, height: int) -> None:
             raise ValueError(f"{name} must be a whole number of pixels from 1 to {MAX_SIZE}, got {v}")
 
 
-def _render_model(character: Character, width: int, height: int) -> mujoco.MjModel:
-    """The character's model, copied with a larger offscreen buffer when the image needs one."""
+def _render_model(character: Character, track: CameraTrack, width: int, height: int) -> mujoco.MjModel:
+    """A copy of the character's model to render with: an offscreen buffer of at least the
+    image's size, a brighter headlight, and fog of the sky's colour that starts behind the
+    character and hides where the floor meets the black background."""
     import copy
 
-    m = character.model
-    if width <= m.vis.global_.offwidth and height <= m.vis.global_.offheight:
-        return m
-    m = copy.deepcopy(m)
+    m = copy.deepcopy(character.model)
     m.vis.global_.offwidth = max(width, m.vis.global_.offwidth)
     m.vis.global_.offheight = max(height, m.vis.global_.offheight)
+    m.vis.headlight.ambient[:] = HEADLIGHT_AMBIENT
+    m.vis.headlight.diffuse[:] = HEADLIGHT_DIFFUSE
+    m.vis.headlight.specular[:] = HEADLIGHT_SPECULAR
+    m.vis.rgba.fog[:] = SKY_RGBA
+    extent = max(float(m.stat.extent), 1e-3)
+    start = track.distance + 1.5 * character_size(character)
+    m.vis.map.fogstart = start / extent
+    m.vis.map.fogend = (start + FOG_DEPTH_PER_DISTANCE * track.distance) / extent
     return m
 
 
-def _render(character: Character, qpos: np.ndarray, width: int, height: int, camera: str, fps: float,
-            progress: bool, segmentation: bool) -> np.ndarray:
+def _render(character: Character, qpos: np.ndarray, width: int, height: int, camera, fps: float,
+            progress: bool, segmentation: bool, indices=None) -> np.ndarray:
     _check_size(width, height)
     qpos = np.asarray(qpos, dtype=np.float64)
     if qpos.ndim != 2 or qpos.shape[1] != character.model.nq:
@@ -264,21 +303,30 @@ def _render(character: Character, qpos: np.ndarray, width: int, height: int, cam
                          f"got {qpos.shape}")
     if not np.isfinite(qpos).all():
         raise ValueError("qpos holds NaN or infinite values")
-    track = camera_track(character, qpos, fps, camera, aspect=width / height)
-    model = _render_model(character, width, height)
+    if isinstance(camera, CameraTrack):
+        track = camera
+        if track.lookat.shape != (len(qpos), 3):
+            raise ValueError(f"the camera track has {len(track.lookat)} frames, the motion {len(qpos)}")
+    else:
+        track = camera_track(character, qpos, fps, camera, aspect=width / height)
+    indices = np.arange(len(qpos)) if indices is None else np.asarray(indices, dtype=int).reshape(-1)
+    if len(indices) and (indices.min() < -len(qpos) or indices.max() >= len(qpos)):
+        raise ValueError(f"frame indices must lie in 0..{len(qpos) - 1}")
+    model = _render_model(character, track, width, height)
     data = mujoco.MjData(model)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.distance, cam.azimuth, cam.elevation = track.distance, track.azimuth, track.elevation
-    shape = (len(qpos), height, width) if segmentation else (len(qpos), height, width, 3)
+    shape = (len(indices), height, width) if segmentation else (len(indices), height, width, 3)
     out = np.zeros(shape, dtype=bool if segmentation else np.uint8)
     planes = np.flatnonzero(model.geom_type == int(mujoco.mjtGeom.mjGEOM_PLANE))
     with _renderer(model, width, height) as renderer:
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = True
         if segmentation:
             renderer.enable_segmentation_rendering()
-        bar = tqdm(range(len(qpos)), desc="rendering", unit="frame", leave=False,
+        bar = tqdm(indices, desc="rendering", unit="frame", leave=False,
                    disable=not (progress and sys.stderr.isatty()))
-        for i in bar:
+        for k, i in enumerate(bar):
             data.qpos[:] = qpos[i]
             mujoco.mj_kinematics(model, data)
             cam.lookat[:] = track.lookat[i]
@@ -286,26 +334,29 @@ def _render(character: Character, qpos: np.ndarray, width: int, height: int, cam
             image = renderer.render()
             if segmentation:
                 ids, types = image[..., 0], image[..., 1]
-                out[i] = (types == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids >= 0) & ~np.isin(ids, planes)
+                out[k] = (types == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids >= 0) & ~np.isin(ids, planes)
             else:
-                out[i] = image
+                out[k] = image
         bar.close()
     return out
 
 
 def render_frames(character: Character, qpos: np.ndarray, width: int = DEFAULT_WIDTH, height: int = DEFAULT_HEIGHT,
-                  camera: str = "follow", fps: float = 30.0, progress: bool = False) -> np.ndarray:
+                  camera: str | CameraTrack = "follow", fps: float = 30.0, progress: bool = False,
+                  indices=None) -> np.ndarray:
     """(F, H, W, 3) uint8 images of ``character`` in each pose of ``qpos`` (F, nq), played at
-    ``fps`` (which sets how much the follow camera smooths). ``progress``: a tqdm bar on
-    stderr when it is a terminal. Raises RenderUnavailableError when there is no OpenGL."""
-    return _render(character, qpos, width, height, camera, fps, progress, segmentation=False)
+    ``fps`` (which sets how much the follow camera smooths). ``camera``: "follow", "fixed"
+    (see ``camera_track``) or a ``CameraTrack`` of F frames. ``indices``: render only these
+    frames (the camera still follows the whole motion). ``progress``: a tqdm bar on stderr
+    when it is a terminal. Raises RenderUnavailableError when there is no OpenGL."""
+    return _render(character, qpos, width, height, camera, fps, progress, False, indices)
 
 
 def render_masks(character: Character, qpos: np.ndarray, width: int = DEFAULT_WIDTH, height: int = DEFAULT_HEIGHT,
-                 camera: str = "follow", fps: float = 30.0) -> np.ndarray:
+                 camera: str | CameraTrack = "follow", fps: float = 30.0, indices=None) -> np.ndarray:
     """(F, H, W) bool: the pixels showing the character (not the floor, not the sky), seen by
     the same camera as ``render_frames``."""
-    return _render(character, qpos, width, height, camera, fps, False, segmentation=True)
+    return _render(character, qpos, width, height, camera, fps, False, True, indices)
 
 
 def subsample_step(motion_fps: float, fps: float | None) -> int:
@@ -391,9 +442,11 @@ def save_sheet(frames: np.ndarray, path: str | Path, count: int = SHEET_STILLS, 
     return save_png(contact_sheet(np.asarray(frames)[still_indices(len(frames), count, every)], columns), path)
 
 
-def gif_duration_ms(fps: float) -> int:
-    """Per-frame delay of a GIF at ``fps``, in the 10 ms steps a GIF stores."""
-    return max(20, int(round(100.0 / fps)) * 10)
+def gif_durations_ms(num_frames: int, fps: float) -> list[int]:
+    """Per-frame delays of a GIF at ``fps`` in the 10 ms steps a GIF stores, mixed so that the
+    whole plays in real time (33 fps: 30, 30, 40, 30, ... ms); never under 20 ms."""
+    ends = np.round(np.arange(num_frames + 1) * (100.0 / fps)).astype(int) * 10
+    return [max(20, int(d)) for d in np.diff(ends)]
 
 
 def save_gif(frames: np.ndarray, path: str | Path, fps: float) -> Path:
@@ -412,7 +465,7 @@ def save_gif(frames: np.ndarray, path: str | Path, fps: float) -> Path:
     path = Path(path)
     with atomic_open(path, "wb") as f:
         images[0].save(f, format="GIF", save_all=True, append_images=images[1:], loop=0,
-                       duration=gif_duration_ms(fps), disposal=1, optimize=False)
+                       duration=gif_durations_ms(len(images), fps), disposal=1, optimize=False)
     return path
 
 
@@ -463,21 +516,30 @@ def save_video(frames: np.ndarray, path: str | Path, fps: float, ffmpeg: str | N
 OUTPUT_SUFFIXES = (".mp4", ".gif", ".png")
 
 
-def save(frames: np.ndarray, path: str | Path, fps: float, every: int | None = None) -> tuple[Path, str]:
-    """Write ``frames`` by the extension of ``path``: ``.gif``, ``.mp4`` (a ``.png`` contact
-    sheet beside it when there is no ffmpeg) or ``.png`` (contact sheet; ``every``: every
-    K-th frame instead of 12 evenly spaced). Returns the path written and what it holds
-    ("video", "gif" or "sheet")."""
+def output_kind(path: str | Path) -> tuple[str, Path]:
+    """What ``save`` writes for ``path`` and where: ("gif", path), ("video", path), or
+    ("sheet", path) for a .png, and ("sheet", path with .png) for an .mp4 without ffmpeg."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".gif":
-        return save_gif(frames, path, fps), "gif"
+        return "gif", path
     if suffix == ".mp4":
-        ffmpeg = find_ffmpeg()
-        if ffmpeg is not None:
-            return save_video(frames, path, fps, ffmpeg), "video"
-        return save_sheet(frames, path.with_suffix(".png"), every=every), "sheet"
+        return ("video", path) if find_ffmpeg() is not None else ("sheet", path.with_suffix(".png"))
     if suffix == ".png":
-        return save_sheet(frames, path, every=every), "sheet"
+        return "sheet", path
     raise ValueError(f"{path}: unknown output type {path.suffix or '(none)'!r}; expected {', '.join(OUTPUT_SUFFIXES)}")
 
+
+def save(frames: np.ndarray, path: str | Path, fps: float, every: int | None = None) -> tuple[str, Path]:
+    """Write ``frames`` by the extension of ``path``: ``.gif``, ``.mp4`` (a ``.png`` contact
+    sheet beside it when there is no ffmpeg) or ``.png`` (contact sheet; ``every``: every
+    K-th frame instead of 12 evenly spaced). Returns ``output_kind(path)``: what was written
+    and where."""
+    kind, where = output_kind(path)
+    if kind == "gif":
+        save_gif(frames, where, fps)
+    elif kind == "video":
+        save_video(frames, where, fps)
+    else:
+        save_sheet(frames, where, every=every)
+    return kind, where

@@ -33,7 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--units", choices=("auto",) + tuple(motion.UNIT_SCALES),
                    help="the source's length unit when the guess from its height is wrong")
     p.add_argument("--up", choices=("x", "y", "z"), help="the source's up axis when the guess is wrong")
-    p.add_argument("--layout", default="humanoid", help="keyframe layout of a .json/.txt input (default humanoid)")
+    p.add_argument("--layout", help="keyframe layout of a .json/.txt input (default: the --character's own, so a "
+                                    "T-Rex clip reads with --character trex)")
     p.add_argument("--to", choices=("biped",), help="drop joints from a humanoid character motion (IN.npz) onto this")
     p.add_argument("--json", action="store_true", help="print the quality report as one JSON object")
     p.set_defaults(run=run_retarget)
@@ -47,8 +48,9 @@ def run_retarget(args) -> int:
         result, quality = retarget.drop_joints(source, to=args.to), None
         target = characters.load(args.to)
     else:
-        clip = motion.load(args.input, layout=args.layout)
         target = characters.load(args.character)
+        layout = args.layout or (target.layout.name if target.layout is not None else "humanoid")
+        clip = motion.load(args.input, layout=layout)
         result, quality = retarget.retarget_with_quality(clip, target, args.joint_map, args.fps, args.units, args.up)
     result.save(args.output, target)
     report = {"output": str(args.output), "character": result.character, "frames": result.num_frames, "fps": result.fps,
