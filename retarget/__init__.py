@@ -41,6 +41,11 @@ def retarget_with_quality(clip: Clip, character: str | Character = "humanoid", j
         raise ValueError(f"clip {clip.name!r} has {clip.num_frames} frames; retargeting needs at least 2")
     if char.layout is not None and all(n in clip.joint_names for n in char.layout.joint_names):
         return motion_from_clip(char, clip, fps, source=clip.name), None
+    for other in chars.NAMES:
+        lay = chars.layout(other)
+        if other != char.name and lay is not None and set(lay.joint_names) == set(clip.joint_names):
+            raise ValueError(f"clip {clip.name!r} is a {other} keyframe clip, not motion for the {char.name}: "
+                             f"retarget it onto the {other}")
     if char.name not in MOCAP_CHARACTERS:
         raise ValueError(f"mocap retargeting targets {' and '.join(MOCAP_CHARACTERS)}; the {char.name}'s motion comes "
                          "from its keyframe clips")

@@ -193,6 +193,9 @@ def test_refuses_what_it_cannot_do():
     clip = motion.load_bvh(REPO / "data_fixtures" / "walk_cycle.bvh")
     with pytest.raises(ValueError, match="keyframe"):
         retarget.retarget(clip, "trex")
+    trex_clip = motion.load_keyframes(REPO / "data_fixtures" / "trex" / "walk.json", layout="trex")
+    with pytest.raises(ValueError, match="is a trex keyframe clip"):
+        retarget.retarget(trex_clip, "humanoid")
     with pytest.raises(ValueError, match="at least 2"):
         retarget.retarget(clip.slice(0, 1))
     human = retarget.retarget(clip)
