@@ -5,6 +5,9 @@ Every character is z-up, metres, x forward; see ``Character`` for what each carr
 from __future__ import annotations
 
 import importlib
+from typing import Callable
+
+import mujoco
 
 from .character import Character, Hinge, geom_z_extent, hinges_for_layout
 from .character_motion import (CharacterMotion, clip_from_qpos, finite_difference_qvel, motion_from_clip,
@@ -20,12 +23,16 @@ def layout(name: str):
     return getattr(importlib.import_module(f"{__name__}.{name}"), "LAYOUT", None)
 
 
-def load(name: str) -> Character:
-    """Compile character ``name`` ("humanoid", "biped", "trex" or "ant")."""
+def load(name: str, edit: Callable[[mujoco.MjSpec], None] | None = None) -> Character:
+    """Compile character ``name`` ("humanoid", "biped", "trex" or "ant"). ``edit`` may change
+    the spec before it compiles (an environment adds its sensors and sets the timestep)."""
     if name not in NAMES:
         raise ValueError(f"unknown character {name!r}; expected one of {', '.join(NAMES)}")
     module = importlib.import_module(f"{__name__}.{name}")
-    model = module.spec().compile()
+    spec = module.spec()
+    if edit is not None:
+        edit(spec)
+    model = spec.compile()
     layout = getattr(module, "LAYOUT", None)
     hinges = hinges_for_layout(model, layout) if layout is not None else {}
     return Character(name=name, model=model, end_effectors=module.END_EFFECTORS, feet=module.FEET,

@@ -7,7 +7,8 @@ twist about its axis (sign kept), the root is the free joint.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -87,6 +88,18 @@ class CharacterMotion:
         if self.character != character.name or self.qpos.shape[1:] != (m.nq,) or self.qvel.shape[1:] != (m.nv,):
             raise ValueError(f"motion {self.source!r} is for the {self.character} (nq {self.qpos.shape[1]}), "
                              f"not the {character.name} (nq {m.nq})")
+
+
+def is_character_motion(path: str | Path) -> bool:
+    """Whether ``path`` is a character motion .npz (rather than a clip or something else)."""
+    path = Path(path)
+    if path.suffix.lower() != ".npz":
+        return False
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return "format" in z.files and str(z["format"]) == FORMAT
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile):
+        return False  # not a character motion; reading it as a clip reports what is wrong
 
 
 def finite_difference_qvel(model: mujoco.MjModel, qpos: np.ndarray, fps: float) -> np.ndarray:

@@ -3,15 +3,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import zipfile
 from pathlib import Path
 
-import numpy as np
 
 import motion
 from motion import characters, render
 from motion.characters import Character, CharacterMotion
-from motion.characters.character_motion import FORMAT as CHARACTER_MOTION_FORMAT
+from motion.characters.character_motion import is_character_motion
 
 RETARGET_FPS = 30.0  # a clip is retargeted at --fps, or at this (the control rate) without it
 
@@ -50,17 +48,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="follow: track the root horizontally at a fixed distance (default); fixed: one still "
                         "camera that keeps the whole motion in view")
     p.set_defaults(run=run_render)
-
-
-def is_character_motion(path: Path) -> bool:
-    """Whether ``path`` is a character motion .npz (rather than a clip)."""
-    if path.suffix.lower() != ".npz":
-        return False
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return "format" in z.files and str(z["format"]) == CHARACTER_MOTION_FORMAT
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile):
-        return False  # not a character motion; reading it as a clip reports what is wrong
 
 
 def load_motion(path: Path, character: str | None, fps: float | None) -> tuple[Character, CharacterMotion]:

@@ -1,0 +1,211 @@
+"""The imitation task on N batched simulations: DeepMimic's task as the MCP paper sets it.
+
+At reset each environment draws a clip and a start frame uniformly (reference state
+initialisation) and starts in that reference state. Each step applies PD targets, advances the
+reference one control step, and with probability ``switch_prob`` switches the reference to a
+random frame of a random clip, aligned in yaw and position to where the previous reference was.
+Observations: ``state`` (N, S) the character's features and ``goal`` (N, 2 S) the reference's
+features at the next two control steps, both in the simulated character's heading frame.
+An episode ends (terminated) when a body other than the feet touches the ground, when MuJoCo
+fails in that simulation, or on a non-finite action; it is truncated at the end of its clip or
+at the time limit. Finished environments are reset inside the same step (their last
+observations are returned in ``info["final_state"]``/``info["final_goal"]``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from motion.characters import CharacterMotion
+
+from .features import body_features, heading, state_features
+from .reference import aligned, aligned_state, build_reference, load_motions
+from .reward import RewardConfig, imitation_reward
+from .sim import Simulation
+
+#: Physics rate measured by bench/physics_rate.py (see its output in the README): the lowest
+#: rate at which PD replay of the reference corpus tracks as well as at 600 Hz.
+DEFAULT_PHYSICS_HZ = 480.0
+DEFAULT_CONTROL_HZ = 30.0
+
+
+@dataclass(frozen=True)
+class ImitationConfig:
+    """control_hz: policy rate. physics_hz: simulation rate (a whole multiple). episode_seconds:
+    time limit. switch_prob: per-step probability of switching the reference clip.
+    action_scale: PD target = default pose + action * scale * half the joint's range."""
+
+    control_hz: float = DEFAULT_CONTROL_HZ
+    physics_hz: float = DEFAULT_PHYSICS_HZ
+    episode_seconds: float = 20.0
+    switch_prob: float = 0.0
+    action_scale: float = 1.0
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    nthread: int = 0
+
+
+class ImitationEnv:
+    """The batch interface: numpy arrays of shape (N, ...), no copies of the simulation state
+    beyond what the features need. ``torch.from_numpy`` on them shares memory.
+
+    character: "humanoid", "biped" or "trex"; clips: files (BVH, keyframes, clip or
+    character-motion .npz) or CharacterMotion objects; seed: everything random comes from it.
+    """
+
+    def __init__(self, character: str, clips: list, num_envs: int = 16, seed: int | None = None,
+                 config: ImitationConfig | None = None):
+        self.config = cfg = config or ImitationConfig()
+        self.sim = Simulation(character, num_envs, cfg.physics_hz, cfg.control_hz, cfg.nthread)
+        ch = self.character = self.sim.character
+        model = ch.model
+        motions = [c if isinstance(c, CharacterMotion) else None for c in clips]
+        files = [c for c in clips if not isinstance(c, CharacterMotion)]
+        loaded = iter(load_motions(ch, files, cfg.control_hz)) if files else iter(())
+        motions = [m if m is not None else next(loaded) for m in motions]
+        self.ref = build_reference(ch, motions, cfg.control_hz)
+        self.num_envs = num_envs
+        self.state_size = ch.state_size
+        self.goal_size = 2 * ch.state_size
+        self.action_size = model.nu
+        self.rng = np.random.default_rng(seed)
+        # Bodies (world excluded) in model order: parents for local rotations, end effectors, feet.
+        self._parents = model.body_parentid[1:] - 1
+        self._end_effectors = np.array([ch.body_id(n) - 1 for n in ch.end_effectors])
+        root_joint = model.body_jntadr[1]
+        self._free_qpos, self._free_qvel = int(model.jnt_qposadr[root_joint]), int(model.jnt_dofadr[root_joint])
+        self._vel_dofs = np.arange(self._free_qvel + 3, model.nv)
+        hinge_of = model.actuator_trnid[:, 0]
+        self._default_target = model.qpos0[model.jnt_qposadr[hinge_of]]
+        self._half_range = 0.5 * (model.actuator_ctrlrange[:, 1] - model.actuator_ctrlrange[:, 0])
+        self._max_steps = int(round(cfg.episode_seconds * cfg.control_hz))
+        N = num_envs
+        self.clip = np.zeros(N, dtype=np.int64)
+        self.frame = np.zeros(N, dtype=np.int64)
+        self.steps = np.zeros(N, dtype=np.int64)
+        self.yaw = np.zeros(N)
+        self.offset = np.zeros((N, 2))
+
+    # --- reference bookkeeping -------------------------------------------------------------
+
+    def _rows(self, ahead: int = 0) -> np.ndarray:
+        return self.ref.start[self.clip] + self.frame + ahead
+
+    def _sample_starts(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Clips uniformly, then start frames uniformly among those with a step and its two-frame
+        goal after them (0 .. length - 4)."""
+        clips = self.rng.integers(0, self.ref.num_clips, size=n)
+        frames = (self.rng.random(n) * (self.ref.length[clips] - 3)).astype(np.int64)
+        return clips, frames
+
+    def _reset_envs(self, ids: np.ndarray) -> None:
+        if len(ids) == 0:
+            return
+        self.clip[ids], self.frame[ids] = self._sample_starts(len(ids))
+        self.yaw[ids] = 0.0
+        self.offset[ids] = 0.0
+        self.steps[ids] = 0
+        qpos, qvel = aligned_state(self.ref, self._rows()[ids], self.yaw[ids], self.offset[ids],
+                                   self._free_qpos, self._free_qvel)
+        errors = self.sim.set_state(ids, qpos, qvel)
+        if len(errors.ids):
+            raise RuntimeError(f"simulation {int(errors.ids[0])} cannot start in reference "
+                               f"{self.ref.names[self.clip[errors.ids[0]]]!r}: {errors.messages[0]}")
+
+    def _switch(self, ids: np.ndarray) -> None:
+        """New clips and frames for ``ids``, aligned so that the new reference's root continues
+        the old one's horizontal position and heading."""
+        if len(ids) == 0:
+            return
+        old = aligned(self.ref, self._rows()[ids], self.yaw[ids], self.offset[ids])
+        self.clip[ids], self.frame[ids] = self._sample_starts(len(ids))
+        new_rows = self._rows()[ids]
+        yaw = heading(old["xquat"][:, 0]) - heading(self.ref.xquat[new_rows, 0])
+        self.yaw[ids] = yaw
+        turned = aligned(self.ref, new_rows, yaw, np.zeros((len(ids), 2)))
+        self.offset[ids] = old["xpos"][:, 0, :2] - turned["xpos"][:, 0, :2]
+
+    # --- observations -----------------------------------------------------------------------
+
+    def _sim_bodies(self) -> dict[str, np.ndarray]:
+        lin, ang = self.sim.body_velocities()
+        return {"xpos": self.sim.xpos[:, 1:], "xquat": self.sim.xquat[:, 1:], "linvel": lin[:, 1:],
+                "angvel": ang[:, 1:], "com": self.sim.subtree_com[:, 1], "qvel": self.sim.qvel}
+
+    def _observe(self, sim: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        state = state_features(sim["xpos"], sim["xquat"], sim["linvel"], sim["angvel"])
+        root, yaw = sim["xpos"][:, 0], heading(sim["xquat"][:, 0])
+        goals = []
+        for ahead in (1, 2):
+            r = aligned(self.ref, self._rows(ahead), self.yaw, self.offset)
+            goals.append(body_features(root, yaw, r["xpos"][:, 0, 2], r["xpos"], r["xquat"], r["linvel"], r["angvel"]))
+        return state, np.concatenate(goals, axis=1)
+
+    def reference_now(self) -> dict[str, np.ndarray]:
+        """The current reference frame of every environment, in its world."""
+        out = aligned(self.ref, self._rows(), self.yaw, self.offset)
+        out["qvel"] = self.ref.qvel[self._rows()]
+        return out
+
+    # --- the API ----------------------------------------------------------------------------
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Reset every environment; returns (state (N, S), goal (N, 2S))."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self._reset_envs(np.arange(self.num_envs))
+        return self._observe(self._sim_bodies())
+
+    def targets(self, actions: np.ndarray) -> np.ndarray:
+        """PD targets (N, nu) rad for actions (N, nu): the default pose plus the action times
+        ``action_scale`` times half of each joint's range."""
+        return self._default_target + actions * (self.config.action_scale * self._half_range)
+
+    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Advance every environment one control step. Returns (state, goal, reward (N,),
+        terminated (N,), truncated (N,), info) with info holding each reward term (N,),
+        ``final_state``/``final_goal``/``done`` for finished environments and ``errors`` (per
+        simulation messages: MuJoCo failures, non-finite actions)."""
+        actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.action_size)
+        bad_action = ~np.isfinite(actions).all(axis=1)
+        errors: dict[int, str] = {int(i): "non-finite action" for i in np.flatnonzero(bad_action)}
+        failed = self.sim.step(self.targets(np.where(bad_action[:, None], 0.0, actions)))
+        errors.update({int(i): f"MuJoCo: {m}" for i, m in zip(failed.ids, failed.messages)})
+        self._advance_reference()
+        return self._finish(errors)
+
+    def step_kinematic(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """``step`` with the physics replaced by the reference: every character is put in its
+        reference's next state (a replay, to check features and rewards, or to visualise)."""
+        self._advance_reference()
+        qpos, qvel = aligned_state(self.ref, self._rows(), self.yaw, self.offset, self._free_qpos, self._free_qvel)
+        failed = self.sim.set_state(np.arange(self.num_envs), qpos, qvel)
+        return self._finish({int(i): f"MuJoCo: {m}" for i, m in zip(failed.ids, failed.messages)})
+
+    def _advance_reference(self) -> None:
+        self.frame += 1
+        self.steps += 1
+        if self.config.switch_prob > 0:
+            self._switch(np.flatnonzero(self.rng.random(self.num_envs) < self.config.switch_prob))
+
+    def _finish(self, errors: dict[int, str]):
+        sim = self._sim_bodies()
+        terms = imitation_reward(self.config.reward, sim, self.reference_now(), self._parents, self._end_effectors,
+                                 self._vel_dofs)
+        unstable = ~np.isfinite(self.sim.qpos).all(axis=1) | ~np.isfinite(self.sim.qvel).all(axis=1)
+        errors.update({int(i): "non-finite state" for i in np.flatnonzero(unstable) if int(i) not in errors})
+        failed_now = np.zeros(self.num_envs, dtype=bool)
+        failed_now[list(errors)] = True
+        terminated = self.sim.ground_contact() | failed_now
+        # The last frame with a goal (two frames ahead) ends the episode.
+        truncated = ~terminated & ((self.frame + 3 >= self.ref.length[self.clip]) | (self.steps >= self._max_steps))
+        reward = np.where(failed_now, 0.0, terms.pop("reward"))
+        state, goal = self._observe(sim)
+        done = np.flatnonzero(terminated | truncated)
+        info: dict = dict(terms)
+        info["errors"] = errors
+        if len(done):
+            info["final_state"], info["final_goal"], info["done"] = state[done], goal[done], done
+            self._reset_envs(done)
+            state, goal = self._observe(self._sim_bodies())
+        return state, goal, reward, terminated, truncated, info

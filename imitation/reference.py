@@ -1,0 +1,129 @@
+"""The reference motions of an imitation task: a corpus of character motions with their
+kinematics precomputed once at the control rate, stacked for vectorised lookup.
+
+Every clip's frames are one control step apart. A reference frame is addressed by (clip, frame)
+or by its row in the stacked arrays, ``start[clip] + frame``; ``aligned`` places rows in an
+environment's world with a yaw and a horizontal offset (a reference switched mid-episode
+continues from where the previous one was).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from mujoco import batch
+
+from motion import quaternion as quat
+from motion.characters import Character, CharacterMotion
+from motion.characters.character_motion import is_character_motion
+
+from .features import yaw_quat
+from .sim import spatial_to_body_velocity
+
+MIN_FRAMES = 4  # three control steps: a start, a step, and the step's two-frame goal
+
+
+@dataclass
+class Reference:
+    """Stacked reference kinematics, R rows over all clips; bodies exclude the world.
+
+    qpos (R, nq), qvel (R, nv); xpos, linvel, angvel (R, B, 3); xquat (R, B, 4); com (R, 3)
+    world centre of mass; start (C,), length (C,) rows of each clip; names (C,).
+    """
+
+    names: list[str]
+    start: np.ndarray
+    length: np.ndarray
+    qpos: np.ndarray
+    qvel: np.ndarray
+    xpos: np.ndarray
+    xquat: np.ndarray
+    linvel: np.ndarray
+    angvel: np.ndarray
+    com: np.ndarray
+
+    @property
+    def num_clips(self) -> int:
+        return len(self.names)
+
+
+def build_reference(character: Character, motions: list[CharacterMotion], control_hz: float) -> Reference:
+    """Precompute the kinematics of ``motions`` on ``character`` (its env model) with one
+    batched forward pass. Raises ValueError naming the clip that does not fit."""
+    if not motions:
+        raise ValueError("the reference corpus is empty: give at least one clip")
+    for m in motions:
+        try:
+            m.check_for(character)
+        except ValueError as e:
+            raise ValueError(f"clip {m.source!r}: {e}") from None
+        if abs(m.fps - control_hz) > 1e-6:
+            raise ValueError(f"clip {m.source!r} is at {m.fps:g} fps; the task runs at {control_hz:g} Hz: "
+                             f"retarget it with --fps {control_hz:g}")
+        if m.num_frames < MIN_FRAMES:
+            raise ValueError(f"clip {m.source!r} has {m.num_frames} frames; a reference needs at least {MIN_FRAMES} "
+                             "control steps")
+        if not (np.isfinite(m.qpos).all() and np.isfinite(m.qvel).all()):
+            raise ValueError(f"clip {m.source!r} holds non-finite coordinates")
+    qpos = np.concatenate([m.qpos for m in motions])
+    qvel = np.concatenate([m.qvel for m in motions])
+    model = character.model
+    sims = batch.Batch(model, nsim=len(qpos), nthread=0)
+    out = {k: sims.bind(k) for k in ("xpos", "xquat", "cvel", "subtree_com")}
+    sims.bind("qpos")[:] = qpos
+    sims.bind("qvel")[:] = qvel
+    sims.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
+    xpos, xquat = np.array(out["xpos"]), np.array(out["xquat"])
+    lin, ang = spatial_to_body_velocity(np.array(out["cvel"]), xpos, np.array(out["subtree_com"]), model.body_rootid)
+    lengths = np.array([m.num_frames for m in motions])
+    return Reference(names=[m.source for m in motions], start=np.concatenate([[0], np.cumsum(lengths)[:-1]]),
+                     length=lengths, qpos=qpos, qvel=qvel, xpos=xpos[:, 1:], xquat=xquat[:, 1:],
+                     linvel=lin[:, 1:], angvel=ang[:, 1:], com=np.array(out["subtree_com"])[:, 1])
+
+
+def aligned(ref: Reference, rows: np.ndarray, yaw: np.ndarray, offset: np.ndarray) -> dict[str, np.ndarray]:
+    """Reference rows (N,) placed in environment worlds: turned by ``yaw`` (N,) about +z and
+    shifted horizontally by ``offset`` (N, 2). Returns xpos, xquat, linvel, angvel, com, qvel."""
+    q = yaw_quat(yaw)
+    shift = np.concatenate([offset, np.zeros((len(offset), 1))], axis=1)
+    qb = q[:, None]
+    return {
+        "xpos": quat.rotate(qb, ref.xpos[rows]) + shift[:, None],
+        "xquat": quat.multiply(np.broadcast_to(qb, ref.xquat[rows].shape), ref.xquat[rows]),
+        "linvel": quat.rotate(qb, ref.linvel[rows]),
+        "angvel": quat.rotate(qb, ref.angvel[rows]),
+        "com": quat.rotate(q, ref.com[rows]) + shift,
+    }
+
+
+def aligned_state(ref: Reference, rows: np.ndarray, yaw: np.ndarray, offset: np.ndarray,
+                  free_qpos: int, free_qvel: int) -> tuple[np.ndarray, np.ndarray]:
+    """qpos (N, nq) and qvel (N, nv) of reference rows in environment worlds: the free joint
+    (at qpos/qvel addresses ``free_qpos``/``free_qvel``) is turned and shifted, hinges copied."""
+    qpos, qvel = ref.qpos[rows].copy(), ref.qvel[rows].copy()
+    q = yaw_quat(yaw)
+    a, d = free_qpos, free_qvel
+    qpos[:, a:a + 3] = quat.rotate(q, qpos[:, a:a + 3]) + np.concatenate([offset, np.zeros((len(rows), 1))], axis=1)
+    qpos[:, a + 3:a + 7] = quat.multiply(q, qpos[:, a + 3:a + 7])
+    qvel[:, d:d + 3] = quat.rotate(q, qvel[:, d:d + 3])  # world linear velocity; angular is local
+    return qpos, qvel
+
+
+def load_motions(character: Character, clips: list[str | Path], control_hz: float) -> list[CharacterMotion]:
+    """Character motions from files: character-motion .npz as they are, anything else (BVH,
+    keyframes, clip .npz) retargeted at the control rate."""
+    import motion
+    import retarget
+
+    out = []
+    for path in map(Path, clips):
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no such clip")
+        if is_character_motion(path):
+            out.append(CharacterMotion.load(path))
+            continue
+        layout = character.layout.name if character.layout is not None else "humanoid"
+        out.append(retarget.retarget(motion.load(path, layout=layout), character.name, fps=control_hz))
+    return out

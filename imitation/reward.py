@@ -1,0 +1,59 @@
+"""DeepMimic's imitation reward, vectorised over environments; each term is kept on its own.
+
+r = w_pose r_pose + w_vel r_vel + w_end r_end + w_com r_com with
+r_pose = exp(-k_pose sum_j angle(q^_j (-) q_j)^2) over the root's world rotation and every
+joint's local rotation; r_vel = exp(-k_vel ||dq^ - dq||^2) over the root's angular velocity and
+the hinge rates; r_end = exp(-k_end sum_e ||p^_e - p_e||^2) over end effectors relative to the
+root, in the root's heading frame; r_com = exp(-k_com ||p^_com - p_com||^2), world.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from motion import quaternion as quat
+
+from .features import heading, yaw_quat
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    w_pose: float = 0.65
+    w_vel: float = 0.1
+    w_end: float = 0.15
+    w_com: float = 0.1
+    k_pose: float = 2.0
+    k_vel: float = 0.1
+    k_end: float = 40.0
+    k_com: float = 10.0
+
+
+def local_rotations(xquat: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """(N, B, 4) each body's rotation in its parent's frame (the root's in the world), from
+    world rotations (N, B, 4); ``parents`` (B,) index into the same bodies, -1 for the root."""
+    parent_q = np.where((parents < 0)[None, :, None], quat.IDENTITY, xquat[:, np.maximum(parents, 0)])
+    return quat.multiply(quat.conjugate(parent_q), xquat)
+
+
+def _relative_to_root(xpos: np.ndarray, root_quat: np.ndarray, bodies: np.ndarray) -> np.ndarray:
+    inv = yaw_quat(-heading(root_quat))[:, None]
+    return quat.rotate(inv, xpos[:, bodies] - xpos[:, :1])
+
+
+def imitation_reward(cfg: RewardConfig, sim: dict[str, np.ndarray], ref: dict[str, np.ndarray],
+                     parents: np.ndarray, end_effectors: np.ndarray, vel_dofs: np.ndarray) -> dict[str, np.ndarray]:
+    """Reward (N,) and its terms for simulated bodies ``sim`` against reference ``ref``, each a
+    dict with xpos, xquat (N, B, ...), com (N, 3) and qvel (N, nv). Returns "reward",
+    "pose", "vel", "end", "com"."""
+    dq = quat.multiply(quat.conjugate(local_rotations(sim["xquat"], parents)), local_rotations(ref["xquat"], parents))
+    pose_err = np.sum(quat.angle(dq) ** 2, axis=1)
+    vel_err = np.sum((ref["qvel"][:, vel_dofs] - sim["qvel"][:, vel_dofs]) ** 2, axis=1)
+    end_err = np.sum(np.sum((_relative_to_root(ref["xpos"], ref["xquat"][:, 0], end_effectors)
+                             - _relative_to_root(sim["xpos"], sim["xquat"][:, 0], end_effectors)) ** 2, axis=-1), axis=1)
+    com_err = np.sum((ref["com"] - sim["com"]) ** 2, axis=1)
+    terms = {"pose": np.exp(-cfg.k_pose * pose_err), "vel": np.exp(-cfg.k_vel * vel_err),
+             "end": np.exp(-cfg.k_end * end_err), "com": np.exp(-cfg.k_com * com_err)}
+    terms["reward"] = (cfg.w_pose * terms["pose"] + cfg.w_vel * terms["vel"] + cfg.w_end * terms["end"]
+                       + cfg.w_com * terms["com"])
+    return terms

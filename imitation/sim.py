@@ -1,0 +1,118 @@
+"""N simulations of one character on ``mujoco.batch.Batch``, stepped one control step a call.
+
+PD control runs inside MuJoCo: the characters' position actuators turn targets into torques at
+every substep, so a control step is one ``Batch.step(nstep=substeps)`` on the C++ thread pool.
+Ground contact of every body but the feet is read from MuJoCo contact sensors (``found``),
+added here to the character's spec, so termination comes from contacts, not heights.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from mujoco import batch
+
+from motion import characters
+from motion.characters import Character
+
+FLOOR = "floor"
+
+
+@dataclass
+class StepErrors:
+    """Simulations MuJoCo raised in during a call: ids (k,), and each one's message."""
+
+    ids: np.ndarray
+    messages: list[str]
+
+
+class Simulation:
+    """``num_envs`` simulations of ``character`` at ``physics_hz``, controlled at ``control_hz``.
+
+    Bound live arrays, (N, ...): ``qpos``, ``qvel``, ``ctrl`` (state, writable) and ``xpos``,
+    ``xquat``, ``cvel``, ``subtree_com``, ``sensordata`` (derived, current after each call at the
+    new state). ``body_velocities()`` gives each body's world linear and angular velocity.
+    """
+
+    def __init__(self, character: str, num_envs: int, physics_hz: float, control_hz: float, nthread: int = 0):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        substeps = physics_hz / control_hz
+        if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
+            raise ValueError(f"physics_hz ({physics_hz:g}) must be a whole multiple of control_hz ({control_hz:g})")
+        self.substeps = int(round(substeps))
+        self.physics_hz, self.control_hz = float(physics_hz), float(control_hz)
+        feet: tuple[str, ...] = characters.load(character).feet
+
+        def edit(spec: mujoco.MjSpec) -> None:
+            spec.option.timestep = 1.0 / physics_hz
+            for body in spec.bodies:
+                if body.name and body.name not in feet and body.geoms:
+                    spec.add_sensor(name=f"ground_{body.name}", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                                    objtype=mujoco.mjtObj.mjOBJ_BODY, objname=body.name,
+                                    reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=FLOOR, intprm=[1, 0, 1])
+
+        self.character: Character = characters.load(character, edit=edit)
+        model = self.character.model
+        self.model = model
+        self.num_envs = num_envs
+        self.batch = batch.Batch(model, nsim=num_envs, nthread=nthread)
+        b = self.batch
+        self.qpos, self.qvel, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self.xpos, self.xquat, self.cvel = b.bind("xpos"), b.bind("xquat"), b.bind("cvel")
+        self.subtree_com, self.sensordata = b.bind("subtree_com"), b.bind("sensordata")
+        self._root_of_body = model.body_rootid.copy()
+        self._ground_sensors = np.array([i for i in range(model.nsensor)
+                                         if model.sensor(i).name.startswith("ground_")], dtype=np.int64)
+        self._ground_adr = model.sensor_adr[self._ground_sensors]
+
+    @property
+    def dt(self) -> float:
+        """Seconds per control step."""
+        return 1.0 / self.control_hz
+
+    def _run(self, call, ids: np.ndarray | None) -> StepErrors:
+        try:
+            call()
+        except batch.SimulationError as e:
+            failed = np.asarray(e.ids, dtype=np.int64)
+            return StepErrors(failed, [self.batch.error(int(i)) for i in failed])
+        return StepErrors(np.zeros(0, dtype=np.int64), [])
+
+    def step(self, ctrl: np.ndarray) -> StepErrors:
+        """Apply PD targets ``ctrl`` (N, nu) rad and advance one control step. Simulations that
+        MuJoCo raised in keep their previous state and are returned for the caller to reset."""
+        self.ctrl[:] = ctrl
+        return self._run(lambda: self.batch.step(nstep=self.substeps, stage=mujoco.mjtStage.mjSTAGE_VEL), None)
+
+    def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> StepErrors:
+        """Put simulations ``ids`` (k,) in state (qpos (k, nq), qvel (k, nv)), controls at the
+        pose's own targets' neutral (zero), and compute their kinematics."""
+        if len(ids) == 0:
+            return StepErrors(np.zeros(0, dtype=np.int64), [])
+        self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self.qpos[ids] = qpos
+        self.qvel[ids] = qvel
+        return self._run(lambda: self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_VEL), ids)
+
+    def body_velocities(self) -> tuple[np.ndarray, np.ndarray]:
+        """World linear velocity at each body's origin and angular velocity, (N, nbody, 3) each,
+        from MuJoCo's com-based ``cvel`` (rotation first, at the tree's subtree centre of mass)."""
+        return spatial_to_body_velocity(self.cvel, self.xpos, self.subtree_com, self._root_of_body)
+
+    def ground_contact(self) -> np.ndarray:
+        """(N,) whether any body that is not a foot touches the ground."""
+        if len(self._ground_adr) == 0:
+            return np.zeros(self.num_envs, dtype=bool)
+        return (self.sensordata[:, self._ground_adr] > 0).any(axis=1)
+
+
+def spatial_to_body_velocity(cvel: np.ndarray, xpos: np.ndarray, subtree_com: np.ndarray,
+                             root_of_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(..., nbody, 3) linear velocity at each body origin and angular velocity, world frame,
+    from ``cvel`` (..., nbody, 6) taken at ``subtree_com`` of each body's tree root."""
+    ang = cvel[..., :3]
+    lin_at_com = cvel[..., 3:]
+    offset = xpos - subtree_com[..., root_of_body, :]
+    return lin_at_com + np.cross(ang, offset), ang
