@@ -48,7 +48,7 @@ class Simulation:
         def edit(spec: mujoco.MjSpec) -> None:
             spec.option.timestep = 1.0 / physics_hz
             for body in spec.bodies:
-                if body.name and body.name not in feet and body.geoms:
+                if body.name and body.name != spec.worldbody.name and body.name not in feet and body.geoms:
                     spec.add_sensor(name=f"ground_{body.name}", type=mujoco.mjtSensor.mjSENS_CONTACT,
                                     objtype=mujoco.mjtObj.mjOBJ_BODY, objname=body.name,
                                     reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=FLOOR, intprm=[1, 0, 1])
@@ -62,6 +62,10 @@ class Simulation:
         self.qpos, self.qvel, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         self.xpos, self.xquat, self.cvel = b.bind("xpos"), b.bind("xquat"), b.bind("cvel")
         self.subtree_com, self.sensordata = b.bind("subtree_com"), b.bind("sensordata")
+        # MuJoCo resets a simulation whose state blows up (NaN, Inf, huge values) and goes on: its
+        # clock then falls behind the one kept here, which is how such resets are noticed.
+        self.time = b.bind("time")
+        self._clock = np.array(self.time)
         self._root_of_body = model.body_rootid.copy()
         self._ground_sensors = np.array([i for i in range(model.nsensor)
                                          if model.sensor(i).name.startswith("ground_")], dtype=np.int64)
@@ -84,7 +88,13 @@ class Simulation:
         """Apply PD targets ``ctrl`` (N, nu) rad and advance one control step. Simulations that
         MuJoCo raised in keep their previous state and are returned for the caller to reset."""
         self.ctrl[:] = ctrl
-        return self._run(lambda: self.batch.step(nstep=self.substeps, stage=mujoco.mjtStage.mjSTAGE_VEL), None)
+        errors = self._run(lambda: self.batch.step(nstep=self.substeps, stage=mujoco.mjtStage.mjSTAGE_VEL), None)
+        self._clock[np.setdiff1d(np.arange(self.num_envs), errors.ids)] += self.substeps * self.model.opt.timestep
+        reset = np.flatnonzero(np.abs(self.time - self._clock) > 0.5 * self.model.opt.timestep)
+        reset = np.setdiff1d(reset, errors.ids)
+        self._clock[reset] = self.time[reset]
+        return StepErrors(np.concatenate([errors.ids, reset]),
+                          errors.messages + ["unstable: MuJoCo reset the simulation (NaN, Inf or huge values)"] * len(reset))
 
     def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> StepErrors:
         """Put simulations ``ids`` (k,) in state (qpos (k, nq), qvel (k, nv)), controls at the
@@ -94,6 +104,10 @@ class Simulation:
         self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
         self.qpos[ids] = qpos
         self.qvel[ids] = qvel
+        # Clocks start at 1 s, not 0, so that a blow-up on the very first substep (MuJoCo's reset
+        # sets time to 0) is noticed too; nothing in the simulation depends on time.
+        self.time[ids] = 1.0
+        self._clock[ids] = 1.0
         return self._run(lambda: self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_VEL), ids)
 
     def body_velocities(self) -> tuple[np.ndarray, np.ndarray]:
@@ -112,7 +126,7 @@ def spatial_to_body_velocity(cvel: np.ndarray, xpos: np.ndarray, subtree_com: np
                              root_of_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(..., nbody, 3) linear velocity at each body origin and angular velocity, world frame,
     from ``cvel`` (..., nbody, 6) taken at ``subtree_com`` of each body's tree root."""
-    ang = cvel[..., :3]
+    ang = np.array(cvel[..., :3])  # a copy: bound batch fields are read-only views
     lin_at_com = cvel[..., 3:]
     offset = xpos - subtree_com[..., root_of_body, :]
     return lin_at_com + np.cross(ang, offset), ang
