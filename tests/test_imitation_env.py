@@ -168,3 +168,17 @@ def test_gymnasium_make_vec():
     assert ended > 0
     with pytest.raises(TypeError, match="unknown option"):
         gymnasium.make_vec("primo/Imitation-v0", num_envs=1, clips=CORPUS[:1], gravity=0)
+
+
+def test_biped_and_trex_tasks():
+    import retarget
+    human = [retarget.retarget(motion.load_keyframes(c)) for c in CORPUS[:2]]
+    cases = {"biped": ([retarget.drop_joints(m, "biped") for m in human], 105, 17),
+             "trex": (sorted(glob.glob(str(REPO / "data_fixtures" / "trex" / "*.json"))), 261, 49)}
+    for name, (clips, state_size, action_size) in cases.items():
+        e = ImitationEnv(name, clips, num_envs=3, seed=0)
+        state, goal = e.reset()
+        assert state.shape == (3, state_size) and goal.shape == (3, 2 * state_size) and e.action_size == action_size
+        for _ in range(70):
+            _, _, r, terminated, _, _ = e.step_kinematic()
+            assert r.min() >= 0.99 and not terminated.any(), name
