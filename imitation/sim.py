@@ -8,6 +8,7 @@ added here to the character's spec, so termination comes from contacts, not heig
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import mujoco
 import numpy as np
@@ -35,7 +36,8 @@ class Simulation:
     new state). ``body_velocities()`` gives each body's world linear and angular velocity.
     """
 
-    def __init__(self, character: str, num_envs: int, physics_hz: float, control_hz: float, nthread: int = 0):
+    def __init__(self, character: str, num_envs: int, physics_hz: float, control_hz: float, nthread: int = 0,
+                 edit: Callable[[mujoco.MjSpec], None] | None = None):
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
         substeps = physics_hz / control_hz
@@ -45,15 +47,17 @@ class Simulation:
         self.physics_hz, self.control_hz = float(physics_hz), float(control_hz)
         feet: tuple[str, ...] = characters.load(character).feet
 
-        def edit(spec: mujoco.MjSpec) -> None:
+        def prepare(spec: mujoco.MjSpec) -> None:
             spec.option.timestep = 1.0 / physics_hz
             for body in spec.bodies:
                 if body.name and body.name != spec.worldbody.name and body.name not in feet and body.geoms:
                     spec.add_sensor(name=f"ground_{body.name}", type=mujoco.mjtSensor.mjSENS_CONTACT,
                                     objtype=mujoco.mjtObj.mjOBJ_BODY, objname=body.name,
                                     reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=FLOOR, intprm=[1, 0, 1])
+            if edit is not None:  # the caller's own additions (sensors, sites), after these
+                edit(spec)
 
-        self.character: Character = characters.load(character, edit=edit)
+        self.character: Character = characters.load(character, edit=prepare)
         model = self.character.model
         self.model = model
         self.num_envs = num_envs

@@ -16,6 +16,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from .direction_env import DirectionConfig, DirectionEnv
 from .imitation_env import ImitationConfig, ImitationEnv
 
 
@@ -76,10 +77,26 @@ class ImitationVecEnv(BatchVecEnv):
                 raise TypeError(f"unknown option {unknown[0]!r} for primo/Imitation-v0")
             cfg = ImitationConfig(**{**cfg.__dict__, **overrides})
         super().__init__(ImitationEnv(character, list(clips), num_envs=num_envs, seed=seed, config=cfg))
-        self._seed = seed
+
+
+class DirectionVecEnv(BatchVecEnv):
+    """``primo/Direction-v0``: the Ant runs in a direction (see ``imitation.direction_env``).
+    Keyword options beyond ``config`` override ``DirectionConfig``'s fields."""
+
+    def __init__(self, num_envs: int = 16, seed: int | None = None, config: DirectionConfig | None = None,
+                 **overrides):
+        cfg = config or DirectionConfig()
+        if overrides:
+            unknown = [k for k in overrides if k not in DirectionConfig.__dataclass_fields__]
+            if unknown:
+                raise TypeError(f"unknown option {unknown[0]!r} for primo/Direction-v0")
+            cfg = DirectionConfig(**{**cfg.__dict__, **overrides})
+        super().__init__(DirectionEnv(num_envs=num_envs, seed=seed, config=cfg))
 
 
 def register() -> None:
     """Register primo's environments with Gymnasium (done on ``import imitation``)."""
     if "primo/Imitation-v0" not in gymnasium.registry:
         gymnasium.register(id="primo/Imitation-v0", vector_entry_point="imitation.vector_env:ImitationVecEnv")
+    if "primo/Direction-v0" not in gymnasium.registry:
+        gymnasium.register(id="primo/Direction-v0", vector_entry_point="imitation.vector_env:DirectionVecEnv")
