@@ -119,11 +119,10 @@ PARTS = {
     "sim.step (physics)": ("sim", "step"),
     "targets": ("env", "targets"),
     "_advance_reference": ("env", "_advance_reference"),
-    "_sim_bodies (body velocities)": ("env", "_sim_bodies"),
-    "reference_now (reference gather)": ("env", "reference_now"),
     "imitation_reward": ("module", "imitation_reward"),
     "ground_contact": ("sim", "ground_contact"),
-    "_observe (features)": ("env", "_observe"),
+    "_bodies (body velocities)": ("env", "_bodies"),
+    "_features (reference alignment, features)": ("env", "_features"),
     "_reset_envs (resets)": ("env", "_reset_envs"),
     "  sim.set_state (in resets)": ("sim", "set_state"),
 }
@@ -247,7 +246,7 @@ def print_report(machine: dict, rows: list[dict], args, corpus: list[Path]) -> N
     for name in names:
         print(f"{name:<{width}}" + "".join(f"{r['split_ms_per_step'][name]:>10.3f}" for r in rows))
     print(f"{'total (with wrapping)':<{width}}" + "".join(f"{r['split_total_ms_per_step']:>10.3f}" for r in rows))
-    for name in ("_observe (features)", "_sim_bodies (body velocities)", "_reset_envs (resets)"):
+    for name in ("_features (reference alignment, features)", "_reset_envs (resets)"):
         print(f"{'calls/step ' + name.split()[0]:<{width}}"
               + "".join(f"{r['split_calls_per_step'][name]:>10.2f}" for r in rows))
     print()

@@ -79,7 +79,7 @@ class Timed:
 def replay_actions(env: ImitationEnv, hinge_qpos: np.ndarray) -> np.ndarray:
     """Actions (N, nu) whose PD targets are the reference's hinge angles one frame ahead."""
     q_next = env.ref.qpos[env._rows(1)][:, hinge_qpos]
-    return (q_next - env._default_target) / (env.config.action_scale * env._half_range)
+    return env.actions_for(q_next)
 
 
 def measure(rate: float, corpus: list[str], num_envs: int, seconds: float, seed: int, threads: int,

@@ -26,22 +26,55 @@ def yaw_quat(yaw: np.ndarray) -> np.ndarray:
     return quat.from_axis_angle(Z, yaw)
 
 
-def body_features(frame_pos: np.ndarray, frame_yaw: np.ndarray, root_height: np.ndarray, xpos: np.ndarray,
-                  xquat: np.ndarray, linvel: np.ndarray, angvel: np.ndarray) -> np.ndarray:
-    """(N, 1 + 13 B) features of bodies (N, B, ...) seen from frames at ``frame_pos`` (N, 3)
-    (only x, y are used) with yaw ``frame_yaw`` (N,); ``root_height`` (N,) is the first number."""
-    inv = yaw_quat(-frame_yaw)[:, None]
-    origin = np.concatenate([frame_pos[:, :2], np.zeros((len(frame_pos), 1))], axis=1)[:, None]
-    pos = quat.rotate(inv, xpos - origin)
-    pos[..., 2] = xpos[..., 2] - xpos[:, :1, 2]  # heights relative to the root body
-    rot = quat.canonical(quat.multiply(np.broadcast_to(inv, xquat.shape), xquat))
-    lin = quat.rotate(inv, linvel)
-    ang = quat.rotate(inv, angvel)
-    per_body = np.concatenate([pos, rot, lin, ang], axis=-1)
-    return np.concatenate([root_height[:, None], per_body.reshape(len(per_body), -1)], axis=1)
+# Every rotation the features apply is a yaw: written out, these cost a fraction of the
+# general quaternion product and rotation on the task's small arrays.
+
+def yaw_rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors v (N, ..., 3) turned about +z by ``yaw`` (N,)."""
+    shape = (len(yaw),) + (1,) * (v.ndim - 2)
+    c, s = np.cos(yaw).reshape(shape), np.sin(yaw).reshape(shape)
+    out = np.empty(np.broadcast_shapes(v.shape, shape + (3,)))
+    x, y = v[..., 0], v[..., 1]
+    out[..., 0] = c * x - s * y
+    out[..., 1] = s * x + c * y
+    out[..., 2] = v[..., 2]
+    return out
+
+
+def yaw_multiply(yaw: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Rotations q (N, ..., 4) followed, in the world, by a turn about +z by ``yaw`` (N,): the
+    product yaw_quat(yaw) * q."""
+    shape = (len(yaw),) + (1,) * (q.ndim - 2)
+    c, s = np.cos(0.5 * yaw).reshape(shape), np.sin(0.5 * yaw).reshape(shape)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty(np.broadcast_shapes(q.shape, shape + (4,)))
+    out[..., 0] = c * w - s * z
+    out[..., 1] = c * x - s * y
+    out[..., 2] = c * y + s * x
+    out[..., 3] = c * z + s * w
+    return out
+
+
+def body_features(frame_pos: np.ndarray, frame_yaw: np.ndarray, vectors: np.ndarray, xquat: np.ndarray) -> np.ndarray:
+    """(N, 1 + 13 B) features of bodies seen from frames at ``frame_pos`` (N, 2+) (x, y used)
+    with yaw ``frame_yaw`` (N,). ``vectors`` (N, 3 B, 3): the bodies' world positions, linear
+    and angular velocities side by side (body 0 the root), modified in place; ``xquat``
+    (N, B, 4) world rotations. The first number is the root's height."""
+    N, B = xquat.shape[:2]
+    out = np.empty((N, 1 + 13 * B))
+    out[:, 0] = vectors[:, 0, 2]
+    vectors[:, :B, :2] -= frame_pos[:, None, :2]
+    vectors[:, :B, 2] -= vectors[:, :1, 2]  # heights relative to the root body
+    turned = yaw_rotate(-frame_yaw, vectors)  # one rotation for positions and velocities
+    per_body = out[:, 1:].reshape(N, B, 13)
+    per_body[..., 0:3] = turned[:, :B]
+    per_body[..., 3:7] = quat.canonical(yaw_multiply(-frame_yaw, xquat))
+    per_body[..., 7:10] = turned[:, B:2 * B]
+    per_body[..., 10:13] = turned[:, 2 * B:]
+    return out
 
 
 def state_features(xpos: np.ndarray, xquat: np.ndarray, linvel: np.ndarray, angvel: np.ndarray) -> np.ndarray:
     """(N, 1 + 13 B) features of bodies (N, B, ...) in their own root's heading frame; body 0
     of the arrays is the root."""
-    return body_features(xpos[:, 0], heading(xquat[:, 0]), xpos[:, 0, 2], xpos, xquat, linvel, angvel)
+    return body_features(xpos[:, 0], heading(xquat[:, 0]), np.concatenate([xpos, linvel, angvel], axis=1), xquat)

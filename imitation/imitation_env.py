@@ -19,14 +19,20 @@ import numpy as np
 
 from motion.characters import CharacterMotion
 
-from .features import body_features, heading, state_features
+from .features import body_features, heading
 from .reference import aligned, aligned_state, build_reference, load_motions
 from .reward import RewardConfig, imitation_reward
 from .sim import Simulation
 
-#: Physics rate measured by bench/physics_rate.py (see its output in the README): the lowest
-#: rate at which PD replay of the reference corpus tracks as well as at 600 Hz.
-DEFAULT_PHYSICS_HZ = 480.0
+#: The lowest of 240, 480 and 600 Hz at which PD replay of the reference tracks as well as at
+#: 600 Hz (bench/physics_rate.py, bundled corpus plus DeepMimic's clips, 128 envs x 30 s each):
+#:   Hz   falls/episode  mean r_pose  r_pose over the first 0.5 s  cost
+#:   240  0.553          0.484        0.684                         0.58x
+#:   480  0.548          0.479        0.686                         0.86x
+#:   600  0.554          0.478        0.690                         1.00x
+#: (open-loop replay falls for want of balance feedback at every rate alike). Below it, 120 Hz
+#: already tracks worse (first-0.5 s r_pose -0.021) and 90 Hz goes unstable.
+DEFAULT_PHYSICS_HZ = 240.0
 DEFAULT_CONTROL_HZ = 30.0
 
 
@@ -34,7 +40,9 @@ DEFAULT_CONTROL_HZ = 30.0
 class ImitationConfig:
     """control_hz: policy rate. physics_hz: simulation rate (a whole multiple). episode_seconds:
     time limit. switch_prob: per-step probability of switching the reference clip.
-    action_scale: PD target = default pose + action * scale * half the joint's range."""
+    action_scale: PD target = default pose + action * scale * the joint's reach, the larger
+    distance from the default angle to an end of its range (so a in [-1, 1] reaches the whole
+    range: a knee, range [-3.14, 0], bends fully at a = -1; a > 0 clamps at straight)."""
 
     control_hz: float = DEFAULT_CONTROL_HZ
     physics_hz: float = DEFAULT_PHYSICS_HZ
@@ -77,7 +85,8 @@ class ImitationEnv:
         self._vel_dofs = np.arange(self._free_qvel + 3, model.nv)
         hinge_of = model.actuator_trnid[:, 0]
         self._default_target = model.qpos0[model.jnt_qposadr[hinge_of]]
-        self._half_range = 0.5 * (model.actuator_ctrlrange[:, 1] - model.actuator_ctrlrange[:, 0])
+        lo, hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
+        self._reach = np.maximum(hi - self._default_target, self._default_target - lo)
         self._max_steps = int(round(cfg.episode_seconds * cfg.control_hz))
         N = num_envs
         self.clip = np.zeros(N, dtype=np.int64)
@@ -85,6 +94,7 @@ class ImitationEnv:
         self.steps = np.zeros(N, dtype=np.int64)
         self.yaw = np.zeros(N)
         self.offset = np.zeros((N, 2))
+        self._fresh = np.zeros(N, dtype=bool)  # reset since the last physics step
 
     # --- reference bookkeeping -------------------------------------------------------------
 
@@ -99,6 +109,9 @@ class ImitationEnv:
         return clips, frames
 
     def _reset_envs(self, ids: np.ndarray) -> None:
+        """Reference state initialisation of ``ids``. Their simulations get the reference state
+        without a kinematics pass: the reference's precomputed kinematics stand for it (see
+        ``_bodies``), and the next step computes everything from the state anyway."""
         if len(ids) == 0:
             return
         self.clip[ids], self.frame[ids] = self._sample_starts(len(ids))
@@ -107,10 +120,8 @@ class ImitationEnv:
         self.steps[ids] = 0
         qpos, qvel = aligned_state(self.ref, self._rows()[ids], self.yaw[ids], self.offset[ids],
                                    self._free_qpos, self._free_qvel)
-        errors = self.sim.set_state(ids, qpos, qvel)
-        if len(errors.ids):
-            raise RuntimeError(f"simulation {int(errors.ids[0])} cannot start in reference "
-                               f"{self.ref.names[self.clip[errors.ids[0]]]!r}: {errors.messages[0]}")
+        self.sim.set_state(ids, qpos, qvel, forward=False)
+        self._fresh[ids] = True
 
     def _switch(self, ids: np.ndarray) -> None:
         """New clips and frames for ``ids``, aligned so that the new reference's root continues
@@ -127,25 +138,40 @@ class ImitationEnv:
 
     # --- observations -----------------------------------------------------------------------
 
-    def _sim_bodies(self) -> dict[str, np.ndarray]:
-        lin, ang = self.sim.body_velocities()
-        return {"xpos": self.sim.xpos[:, 1:], "xquat": self.sim.xquat[:, 1:], "linvel": lin[:, 1:],
-                "angvel": ang[:, 1:], "com": self.sim.subtree_com[:, 1], "qvel": self.sim.qvel}
+    def _bodies(self, stepped: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """Every simulated body (world excluded) as the reward and the features need it: from
+        the simulations (or ``stepped``, bodies read since the last step), and for environments
+        just reset (not stepped since) from their reference's precomputed kinematics, which is
+        what MuJoCo would compute for that state."""
+        if stepped is None:
+            sim = self.sim
+            lin, ang = sim.body_velocities()
+            stepped = {"xpos": sim.xpos[:, 1:], "xquat": sim.xquat[:, 1:], "linvel": lin[:, 1:],
+                       "angvel": ang[:, 1:], "com": sim.subtree_com[:, 1], "qvel": sim.qvel}
+        bodies = stepped
+        fresh = np.flatnonzero(self._fresh)
+        if len(fresh):
+            rows = self._rows()[fresh]
+            ref = {"xpos": self.ref.xpos, "xquat": self.ref.xquat, "linvel": self.ref.linvel,
+                   "angvel": self.ref.angvel, "com": self.ref.com, "qvel": self.ref.qvel}
+            bodies = {k: v.copy() for k, v in bodies.items()}
+            for k, v in bodies.items():
+                v[fresh] = ref[k][rows]
+        return bodies
 
-    def _observe(self, sim: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        state = state_features(sim["xpos"], sim["xquat"], sim["linvel"], sim["angvel"])
-        root, yaw = sim["xpos"][:, 0], heading(sim["xquat"][:, 0])
-        goals = []
-        for ahead in (1, 2):
-            r = aligned(self.ref, self._rows(ahead), self.yaw, self.offset)
-            goals.append(body_features(root, yaw, r["xpos"][:, 0, 2], r["xpos"], r["xquat"], r["linvel"], r["angvel"]))
-        return state, np.concatenate(goals, axis=1)
-
-    def reference_now(self) -> dict[str, np.ndarray]:
-        """The current reference frame of every environment, in its world."""
-        out = aligned(self.ref, self._rows(), self.yaw, self.offset)
-        out["qvel"] = self.ref.qvel[self._rows()]
-        return out
+    def _features(self, bodies: dict[str, np.ndarray], rows: np.ndarray, yaw: np.ndarray,
+                  offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """State (n, S) and goal (n, 2S) of n simulated ``bodies`` whose references are at
+        ``rows`` (n,) placed by ``yaw``/``offset``: one alignment of both goal frames and one
+        feature pass over the bodies and the goals stacked (few, large array operations)."""
+        n = len(rows)
+        ref = aligned(self.ref, np.concatenate([rows + 1, rows + 2]), np.tile(yaw, 2), np.tile(offset, (2, 1)))
+        root, root_yaw = bodies["xpos"][:, 0], heading(bodies["xquat"][:, 0])
+        vectors = np.concatenate([np.concatenate([bodies["xpos"], bodies["linvel"], bodies["angvel"]], axis=1),
+                                  ref["vectors"]])
+        features = body_features(np.tile(root, (3, 1)), np.tile(root_yaw, 3), vectors,
+                                 np.concatenate([bodies["xquat"], ref["xquat"]]))
+        return features[:n], np.concatenate([features[n:2 * n], features[2 * n:]], axis=1)
 
     # --- the API ----------------------------------------------------------------------------
 
@@ -154,12 +180,16 @@ class ImitationEnv:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
         self._reset_envs(np.arange(self.num_envs))
-        return self._observe(self._sim_bodies())
+        return self._features(self._bodies(), self._rows(), self.yaw, self.offset)
 
     def targets(self, actions: np.ndarray) -> np.ndarray:
         """PD targets (N, nu) rad for actions (N, nu): the default pose plus the action times
-        ``action_scale`` times half of each joint's range."""
-        return self._default_target + actions * (self.config.action_scale * self._half_range)
+        ``action_scale`` times each joint's reach (MuJoCo clamps targets to the range)."""
+        return self._default_target + actions * (self.config.action_scale * self._reach)
+
+    def actions_for(self, targets: np.ndarray) -> np.ndarray:
+        """The actions (N, nu) that ``targets`` gives these PD targets (inverse of ``targets``)."""
+        return (targets - self._default_target) / (self.config.action_scale * self._reach)
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Advance every environment one control step. Returns (state, goal, reward (N,),
@@ -170,6 +200,7 @@ class ImitationEnv:
         bad_action = ~np.isfinite(actions).all(axis=1)
         errors: dict[int, str] = {int(i): "non-finite action" for i in np.flatnonzero(bad_action)}
         failed = self.sim.step(self.targets(np.where(bad_action[:, None], 0.0, actions)))
+        self._fresh[:] = False
         errors.update({int(i): f"MuJoCo: {m}" for i, m in zip(failed.ids, failed.messages)})
         self._advance_reference()
         return self._finish(errors)
@@ -180,6 +211,7 @@ class ImitationEnv:
         self._advance_reference()
         qpos, qvel = aligned_state(self.ref, self._rows(), self.yaw, self.offset, self._free_qpos, self._free_qvel)
         failed = self.sim.set_state(np.arange(self.num_envs), qpos, qvel)
+        self._fresh[:] = False
         return self._finish({int(i): f"MuJoCo: {m}" for i, m in zip(failed.ids, failed.messages)})
 
     def _advance_reference(self) -> None:
@@ -189,8 +221,10 @@ class ImitationEnv:
             self._switch(np.flatnonzero(self.rng.random(self.num_envs) < self.config.switch_prob))
 
     def _finish(self, errors: dict[int, str]):
-        sim = self._sim_bodies()
-        terms = imitation_reward(self.config.reward, sim, self.reference_now(), self._parents, self._end_effectors,
+        bodies, rows = self._bodies(), self._rows()
+        reference = aligned(self.ref, rows, self.yaw, self.offset)
+        reference["qvel"] = self.ref.qvel[rows]
+        terms = imitation_reward(self.config.reward, bodies, reference, self._parents, self._end_effectors,
                                  self._vel_dofs)
         unstable = ~np.isfinite(self.sim.qpos).all(axis=1) | ~np.isfinite(self.sim.qvel).all(axis=1)
         errors.update({int(i): "non-finite state" for i in np.flatnonzero(unstable) if int(i) not in errors})
@@ -200,12 +234,21 @@ class ImitationEnv:
         # The last frame with a goal (two frames ahead) ends the episode.
         truncated = ~terminated & ((self.frame + 3 >= self.ref.length[self.clip]) | (self.steps >= self._max_steps))
         reward = np.where(failed_now, 0.0, terms.pop("reward"))
-        state, goal = self._observe(sim)
         done = np.flatnonzero(terminated | truncated)
         info: dict = dict(terms)
         info["errors"] = errors
-        if len(done):
-            info["final_state"], info["final_goal"], info["done"] = state[done], goal[done], done
-            self._reset_envs(done)
-            state, goal = self._observe(self._sim_bodies())
-        return state, goal, reward, terminated, truncated, info
+        if len(done) == 0:
+            state, goal = self._features(bodies, rows, self.yaw, self.offset)
+            return state, goal, reward, terminated, truncated, info
+        # Finished environments: their last observation and their first after the reset come out
+        # of one feature pass, the pre-reset bodies stacked after everyone's post-reset ones.
+        final = {k: v[done] for k, v in bodies.items()}
+        final_rows, final_yaw, final_offset = rows[done], self.yaw[done], self.offset[done]
+        self._reset_envs(done)
+        bodies = self._bodies(stepped=bodies)
+        both = {k: np.concatenate([bodies[k], final[k]]) for k in ("xpos", "xquat", "linvel", "angvel")}
+        state, goal = self._features(both, np.concatenate([self._rows(), final_rows]),
+                                     np.concatenate([self.yaw, final_yaw]), np.concatenate([self.offset, final_offset]))
+        n = self.num_envs
+        info["final_state"], info["final_goal"], info["done"] = state[n:], goal[n:], done
+        return state[:n], goal[:n], reward, terminated, truncated, info

@@ -19,7 +19,7 @@ from motion import quaternion as quat
 from motion.characters import Character, CharacterMotion
 from motion.characters.character_motion import is_character_motion
 
-from .features import yaw_quat
+from .features import yaw_multiply, yaw_quat, yaw_rotate
 from .sim import spatial_to_body_velocity
 
 MIN_FRAMES = 4  # three control steps: a start, a step, and the step's two-frame goal
@@ -29,8 +29,10 @@ MIN_FRAMES = 4  # three control steps: a start, a step, and the step's two-frame
 class Reference:
     """Stacked reference kinematics, R rows over all clips; bodies exclude the world.
 
-    qpos (R, nq), qvel (R, nv); xpos, linvel, angvel (R, B, 3); xquat (R, B, 4); com (R, 3)
-    world centre of mass; start (C,), length (C,) rows of each clip; names (C,).
+    qpos (R, nq), qvel (R, nv); xquat (R, B, 4); vectors (R, 3 B + 1, 3): xpos, linvel and
+    angvel of the B bodies and the world centre of mass, side by side so that one gather and
+    one rotation align them all (``xpos``, ``linvel``, ``angvel``, ``com`` are views);
+    start (C,), length (C,) rows of each clip; names (C,).
     """
 
     names: list[str]
@@ -38,15 +40,32 @@ class Reference:
     length: np.ndarray
     qpos: np.ndarray
     qvel: np.ndarray
-    xpos: np.ndarray
     xquat: np.ndarray
-    linvel: np.ndarray
-    angvel: np.ndarray
-    com: np.ndarray
+    vectors: np.ndarray
 
     @property
     def num_clips(self) -> int:
         return len(self.names)
+
+    @property
+    def num_bodies(self) -> int:
+        return self.xquat.shape[1]
+
+    @property
+    def xpos(self) -> np.ndarray:
+        return self.vectors[:, :self.num_bodies]
+
+    @property
+    def linvel(self) -> np.ndarray:
+        return self.vectors[:, self.num_bodies:2 * self.num_bodies]
+
+    @property
+    def angvel(self) -> np.ndarray:
+        return self.vectors[:, 2 * self.num_bodies:3 * self.num_bodies]
+
+    @property
+    def com(self) -> np.ndarray:
+        return self.vectors[:, 3 * self.num_bodies]
 
 
 def build_reference(character: Character, motions: list[CharacterMotion], control_hz: float) -> Reference:
@@ -78,24 +97,22 @@ def build_reference(character: Character, motions: list[CharacterMotion], contro
     xpos, xquat = np.array(out["xpos"]), np.array(out["xquat"])
     lin, ang = spatial_to_body_velocity(np.array(out["cvel"]), xpos, np.array(out["subtree_com"]), model.body_rootid)
     lengths = np.array([m.num_frames for m in motions])
+    com = np.array(out["subtree_com"])[:, 1:2]
+    vectors = np.concatenate([xpos[:, 1:], lin[:, 1:], ang[:, 1:], com], axis=1)
     return Reference(names=[m.source for m in motions], start=np.concatenate([[0], np.cumsum(lengths)[:-1]]),
-                     length=lengths, qpos=qpos, qvel=qvel, xpos=xpos[:, 1:], xquat=xquat[:, 1:],
-                     linvel=lin[:, 1:], angvel=ang[:, 1:], com=np.array(out["subtree_com"])[:, 1])
+                     length=lengths, qpos=qpos, qvel=qvel, xquat=xquat[:, 1:], vectors=vectors)
 
 
 def aligned(ref: Reference, rows: np.ndarray, yaw: np.ndarray, offset: np.ndarray) -> dict[str, np.ndarray]:
     """Reference rows (N,) placed in environment worlds: turned by ``yaw`` (N,) about +z and
-    shifted horizontally by ``offset`` (N, 2). Returns xpos, xquat, linvel, angvel, com, qvel."""
-    q = yaw_quat(yaw)
-    shift = np.concatenate([offset, np.zeros((len(offset), 1))], axis=1)
-    qb = q[:, None]
-    return {
-        "xpos": quat.rotate(qb, ref.xpos[rows]) + shift[:, None],
-        "xquat": quat.multiply(np.broadcast_to(qb, ref.xquat[rows].shape), ref.xquat[rows]),
-        "linvel": quat.rotate(qb, ref.linvel[rows]),
-        "angvel": quat.rotate(qb, ref.angvel[rows]),
-        "com": quat.rotate(q, ref.com[rows]) + shift,
-    }
+    shifted horizontally by ``offset`` (N, 2). Returns xpos, xquat, linvel, angvel, com and
+    ``vectors`` (xpos, linvel, angvel side by side), views of one array."""
+    B = ref.num_bodies
+    v = yaw_rotate(yaw, ref.vectors[rows])
+    v[:, :B, :2] += offset[:, None]
+    v[:, 3 * B, :2] += offset
+    return {"xpos": v[:, :B], "xquat": yaw_multiply(yaw, ref.xquat[rows]), "linvel": v[:, B:2 * B],
+            "angvel": v[:, 2 * B:3 * B], "com": v[:, 3 * B], "vectors": v[:, :3 * B]}
 
 
 def aligned_state(ref: Reference, rows: np.ndarray, yaw: np.ndarray, offset: np.ndarray,

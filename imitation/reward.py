@@ -14,7 +14,7 @@ import numpy as np
 
 from motion import quaternion as quat
 
-from .features import heading, yaw_quat
+from .features import heading, yaw_rotate
 
 
 @dataclass(frozen=True)
@@ -37,8 +37,7 @@ def local_rotations(xquat: np.ndarray, parents: np.ndarray) -> np.ndarray:
 
 
 def _relative_to_root(xpos: np.ndarray, root_quat: np.ndarray, bodies: np.ndarray) -> np.ndarray:
-    inv = yaw_quat(-heading(root_quat))[:, None]
-    return quat.rotate(inv, xpos[:, bodies] - xpos[:, :1])
+    return yaw_rotate(-heading(root_quat), xpos[:, bodies] - xpos[:, :1])
 
 
 def imitation_reward(cfg: RewardConfig, sim: dict[str, np.ndarray], ref: dict[str, np.ndarray],
@@ -46,11 +45,15 @@ def imitation_reward(cfg: RewardConfig, sim: dict[str, np.ndarray], ref: dict[st
     """Reward (N,) and its terms for simulated bodies ``sim`` against reference ``ref``, each a
     dict with xpos, xquat (N, B, ...), com (N, 3) and qvel (N, nv). Returns "reward",
     "pose", "vel", "end", "com"."""
-    dq = quat.multiply(quat.conjugate(local_rotations(sim["xquat"], parents)), local_rotations(ref["xquat"], parents))
+    n = len(sim["xquat"])
+    # Simulated and reference bodies stacked: each step below is one array operation for both.
+    xquat = np.concatenate([sim["xquat"], ref["xquat"]])
+    local = local_rotations(xquat, parents)
+    dq = quat.multiply(quat.conjugate(local[:n]), local[n:])
     pose_err = np.sum(quat.angle(dq) ** 2, axis=1)
     vel_err = np.sum((ref["qvel"][:, vel_dofs] - sim["qvel"][:, vel_dofs]) ** 2, axis=1)
-    end_err = np.sum(np.sum((_relative_to_root(ref["xpos"], ref["xquat"][:, 0], end_effectors)
-                             - _relative_to_root(sim["xpos"], sim["xquat"][:, 0], end_effectors)) ** 2, axis=-1), axis=1)
+    ends = _relative_to_root(np.concatenate([sim["xpos"], ref["xpos"]]), xquat[:, 0], end_effectors)
+    end_err = np.sum(np.sum((ends[n:] - ends[:n]) ** 2, axis=-1), axis=1)
     com_err = np.sum((ref["com"] - sim["com"]) ** 2, axis=1)
     terms = {"pose": np.exp(-cfg.k_pose * pose_err), "vel": np.exp(-cfg.k_vel * vel_err),
              "end": np.exp(-cfg.k_end * end_err), "com": np.exp(-cfg.k_com * com_err)}

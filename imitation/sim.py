@@ -69,6 +69,7 @@ class Simulation:
         # MuJoCo resets a simulation whose state blows up (NaN, Inf, huge values) and goes on: its
         # clock then falls behind the one kept here, which is how such resets are noticed.
         self.time = b.bind("time")
+        self.qacc_warmstart = b.bind("qacc_warmstart")
         self._clock = np.array(self.time)
         self._root_of_body = model.body_rootid.copy()
         self._ground_sensors = np.array([i for i in range(model.nsensor)
@@ -100,24 +101,31 @@ class Simulation:
         return StepErrors(np.concatenate([errors.ids, reset]),
                           errors.messages + ["unstable: MuJoCo reset the simulation (NaN, Inf or huge values)"] * len(reset))
 
-    def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> StepErrors:
-        """Put simulations ``ids`` (k,) in state (qpos (k, nq), qvel (k, nv)), controls at the
-        pose's own targets' neutral (zero), and compute their kinematics."""
+    def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, forward: bool = True) -> StepErrors:
+        """Put simulations ``ids`` (k,) in state (qpos (k, nq), qvel (k, nv)) and, with
+        ``forward``, compute their kinematics into the bound fields (without, those stay stale
+        until the next ``step``, which computes everything from the state: for a caller that
+        knows the kinematics already). Their controls are whatever the next ``step`` sets."""
         if len(ids) == 0:
             return StepErrors(np.zeros(0, dtype=np.int64), [])
-        self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        # The state rows are written directly (Batch.reset costs ~0.5 ms a call right after a step):
+        # positions, velocities, the solver's warm start; nothing else in them is ever changed.
         self.qpos[ids] = qpos
         self.qvel[ids] = qvel
+        self.qacc_warmstart[ids] = 0.0
         # Clocks start at 1 s, not 0, so that a blow-up on the very first substep (MuJoCo's reset
         # sets time to 0) is noticed too; nothing in the simulation depends on time.
         self.time[ids] = 1.0
         self._clock[ids] = 1.0
+        if not forward:
+            return StepErrors(np.zeros(0, dtype=np.int64), [])
         return self._run(lambda: self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_VEL), ids)
 
-    def body_velocities(self) -> tuple[np.ndarray, np.ndarray]:
-        """World linear velocity at each body's origin and angular velocity, (N, nbody, 3) each,
-        from MuJoCo's com-based ``cvel`` (rotation first, at the tree's subtree centre of mass)."""
-        return spatial_to_body_velocity(self.cvel, self.xpos, self.subtree_com, self._root_of_body)
+    def body_velocities(self, ids: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """World linear velocity at each body's origin and angular velocity, (n, nbody, 3) each,
+        of simulations ``ids`` (all by default), from MuJoCo's com-based ``cvel`` (rotation
+        first, at the tree's subtree centre of mass)."""
+        return spatial_to_body_velocity(self.cvel[ids], self.xpos[ids], self.subtree_com[ids], self._root_of_body)
 
     def ground_contact(self) -> np.ndarray:
         """(N,) whether any body that is not a foot touches the ground."""
