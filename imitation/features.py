@@ -30,24 +30,22 @@ def yaw_quat(yaw: np.ndarray) -> np.ndarray:
 # general quaternion product and rotation on the task's small arrays.
 
 def yaw_rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vectors v (N, ..., 3) turned about +z by ``yaw`` (N,)."""
-    shape = (len(yaw),) + (1,) * (v.ndim - 2)
-    c, s = np.cos(yaw).reshape(shape), np.sin(yaw).reshape(shape)
-    out = np.empty(np.broadcast_shapes(v.shape, shape + (3,)))
-    x, y = v[..., 0], v[..., 1]
-    out[..., 0] = c * x - s * y
-    out[..., 1] = s * x + c * y
-    out[..., 2] = v[..., 2]
-    return out
+    """Vectors v turned about +z by ``yaw`` (n,): v (n, 3), or (..., n, M, 3) with any
+    leading dimensions (one batched matrix product)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    rt = np.zeros((len(yaw), 3, 3))  # the transposed rotation: row vectors times it
+    rt[:, 0, 0], rt[:, 0, 1], rt[:, 1, 0], rt[:, 1, 1], rt[:, 2, 2] = c, s, -s, c, 1.0
+    if v.ndim == 2:
+        return (v[:, None, :] @ rt)[:, 0]
+    return v @ rt
 
 
 def yaw_multiply(yaw: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Rotations q (N, ..., 4) followed, in the world, by a turn about +z by ``yaw`` (N,): the
-    product yaw_quat(yaw) * q."""
-    shape = (len(yaw),) + (1,) * (q.ndim - 2)
-    c, s = np.cos(0.5 * yaw).reshape(shape), np.sin(0.5 * yaw).reshape(shape)
+    """Rotations q (..., n, B, 4) followed, in the world, by a turn about +z by ``yaw`` (n,):
+    the product yaw_quat(yaw) * q."""
+    c, s = np.cos(0.5 * yaw)[:, None], np.sin(0.5 * yaw)[:, None]
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    out = np.empty(np.broadcast_shapes(q.shape, shape + (4,)))
+    out = np.empty(q.shape)
     out[..., 0] = c * w - s * z
     out[..., 1] = c * x - s * y
     out[..., 2] = c * y + s * x
@@ -56,21 +54,22 @@ def yaw_multiply(yaw: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def body_features(frame_pos: np.ndarray, frame_yaw: np.ndarray, vectors: np.ndarray, xquat: np.ndarray) -> np.ndarray:
-    """(N, 1 + 13 B) features of bodies seen from frames at ``frame_pos`` (N, 2+) (x, y used)
-    with yaw ``frame_yaw`` (N,). ``vectors`` (N, 3 B, 3): the bodies' world positions, linear
-    and angular velocities side by side (body 0 the root), modified in place; ``xquat``
-    (N, B, 4) world rotations. The first number is the root's height."""
-    N, B = xquat.shape[:2]
-    out = np.empty((N, 1 + 13 * B))
-    out[:, 0] = vectors[:, 0, 2]
-    vectors[:, :B, :2] -= frame_pos[:, None, :2]
-    vectors[:, :B, 2] -= vectors[:, :1, 2]  # heights relative to the root body
+    """(..., n, 1 + 13 B) features of bodies seen from n frames at ``frame_pos`` (n, 2+) (x, y
+    used) with yaw ``frame_yaw`` (n,). ``vectors`` (..., n, 3 B, 3): the bodies' world
+    positions, linear and angular velocities side by side (body 0 the root), modified in place;
+    ``xquat`` (..., n, B, 4) world rotations. Leading dimensions are sets of bodies seen from
+    the same frames (a state and its goals). The first number is the root's height."""
+    B = xquat.shape[-2]
+    out = np.empty(xquat.shape[:-2] + (1 + 13 * B,))
+    out[..., 0] = vectors[..., 0, 2]
+    vectors[..., :B, :2] -= frame_pos[:, None, :2]
+    vectors[..., :B, 2] -= vectors[..., :1, 2]  # heights relative to the root body
     turned = yaw_rotate(-frame_yaw, vectors)  # one rotation for positions and velocities
-    per_body = out[:, 1:].reshape(N, B, 13)
-    per_body[..., 0:3] = turned[:, :B]
+    per_body = out[..., 1:].reshape(xquat.shape[:-1] + (13,))
+    per_body[..., 0:3] = turned[..., :B, :]
     per_body[..., 3:7] = quat.canonical(yaw_multiply(-frame_yaw, xquat))
-    per_body[..., 7:10] = turned[:, B:2 * B]
-    per_body[..., 10:13] = turned[:, 2 * B:]
+    per_body[..., 7:10] = turned[..., B:2 * B, :]
+    per_body[..., 10:13] = turned[..., 2 * B:, :]
     return out
 
 

@@ -95,6 +95,8 @@ class ImitationEnv:
         self.yaw = np.zeros(N)
         self.offset = np.zeros((N, 2))
         self._fresh = np.zeros(N, dtype=bool)  # reset since the last physics step
+        self._ahead_rows = np.full(N, -1)  # rows of the cached first goal frame (-1: none)
+        self._ahead: dict[str, np.ndarray] = {}
 
     # --- reference bookkeeping -------------------------------------------------------------
 
@@ -128,6 +130,7 @@ class ImitationEnv:
         the old one's horizontal position and heading."""
         if len(ids) == 0:
             return
+        self._ahead_rows[ids] = -1  # their cached reference frame no longer applies
         old = aligned(self.ref, self._rows()[ids], self.yaw[ids], self.offset[ids])
         self.clip[ids], self.frame[ids] = self._sample_starts(len(ids))
         new_rows = self._rows()[ids]
@@ -166,12 +169,32 @@ class ImitationEnv:
         feature pass over the bodies and the goals stacked (few, large array operations)."""
         n = len(rows)
         ref = aligned(self.ref, np.concatenate([rows + 1, rows + 2]), np.tile(yaw, 2), np.tile(offset, (2, 1)))
-        root, root_yaw = bodies["xpos"][:, 0], heading(bodies["xquat"][:, 0])
-        vectors = np.concatenate([np.concatenate([bodies["xpos"], bodies["linvel"], bodies["angvel"]], axis=1),
-                                  ref["vectors"]])
-        features = body_features(np.tile(root, (3, 1)), np.tile(root_yaw, 3), vectors,
-                                 np.concatenate([bodies["xquat"], ref["xquat"]]))
-        return features[:n], np.concatenate([features[n:2 * n], features[2 * n:]], axis=1)
+        # The state and both goal frames as three blocks seen from the same n frames.
+        vectors = np.stack([np.concatenate([bodies["xpos"], bodies["linvel"], bodies["angvel"]], axis=1),
+                            ref["vectors"][:n], ref["vectors"][n:]])
+        xquat = np.stack([bodies["xquat"], ref["xquat"][:n], ref["xquat"][n:]])
+        features = body_features(bodies["xpos"][:, 0], heading(bodies["xquat"][:, 0]), vectors, xquat)
+        # The first goal frame of every environment is the next step's reference for the reward.
+        N = self.num_envs
+        self._ahead_rows = rows[:N] + 1
+        self._ahead = {k: ref[k][:N] for k in ("xpos", "xquat", "com")}
+        return features[0], np.concatenate([features[1], features[2]], axis=1)
+
+    def _reference_now(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """The reference at ``rows`` (N,) in each environment's world: the previous step's first
+        goal frame where it still applies, aligned anew where the reference switched."""
+        stale = np.flatnonzero(self._ahead_rows != rows)
+        if len(stale) == len(rows):
+            reference = aligned(self.ref, rows, self.yaw, self.offset)
+        else:
+            reference = dict(self._ahead)
+            if len(stale):
+                fresh = aligned(self.ref, rows[stale], self.yaw[stale], self.offset[stale])
+                for k in reference:
+                    reference[k] = reference[k].copy()
+                    reference[k][stale] = fresh[k]
+        reference["qvel"] = self.ref.qvel[rows]
+        return reference
 
     # --- the API ----------------------------------------------------------------------------
 
@@ -198,8 +221,11 @@ class ImitationEnv:
         simulation messages: MuJoCo failures, non-finite actions)."""
         actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.action_size)
         bad_action = ~np.isfinite(actions).all(axis=1)
-        errors: dict[int, str] = {int(i): "non-finite action" for i in np.flatnonzero(bad_action)}
-        failed = self.sim.step(self.targets(np.where(bad_action[:, None], 0.0, actions)))
+        errors: dict[int, str] = {}
+        if bad_action.any():
+            errors = {int(i): "non-finite action" for i in np.flatnonzero(bad_action)}
+            actions = np.where(bad_action[:, None], 0.0, actions)
+        failed = self.sim.step(self.targets(actions))
         self._fresh[:] = False
         errors.update({int(i): f"MuJoCo: {m}" for i, m in zip(failed.ids, failed.messages)})
         self._advance_reference()
@@ -222,15 +248,17 @@ class ImitationEnv:
 
     def _finish(self, errors: dict[int, str]):
         bodies, rows = self._bodies(), self._rows()
-        reference = aligned(self.ref, rows, self.yaw, self.offset)
-        reference["qvel"] = self.ref.qvel[rows]
+        reference = self._reference_now(rows)
         terms = imitation_reward(self.config.reward, bodies, reference, self._parents, self._end_effectors,
                                  self._vel_dofs)
-        unstable = ~np.isfinite(self.sim.qpos).all(axis=1) | ~np.isfinite(self.sim.qvel).all(axis=1)
-        errors.update({int(i): "non-finite state" for i in np.flatnonzero(unstable) if int(i) not in errors})
+        unstable = ~np.isfinite(self.sim.qpos.sum(axis=1) + self.sim.qvel.sum(axis=1))
+        if unstable.any():
+            errors.update({int(i): "non-finite state" for i in np.flatnonzero(unstable) if int(i) not in errors})
+        terminated = self.sim.ground_contact()
         failed_now = np.zeros(self.num_envs, dtype=bool)
-        failed_now[list(errors)] = True
-        terminated = self.sim.ground_contact() | failed_now
+        if errors:
+            failed_now[list(errors)] = True
+            terminated |= failed_now
         # The last frame with a goal (two frames ahead) ends the episode.
         truncated = ~terminated & ((self.frame + 3 >= self.ref.length[self.clip]) | (self.steps >= self._max_steps))
         reward = np.where(failed_now, 0.0, terms.pop("reward"))
