@@ -20,16 +20,15 @@ Targets: ours >= 40 MB/s over all files (total bytes / total time), and bvhio ti
 Run from the repository root:  .venv/bin/python bench/bvh_load.py [--repeat N] [--json]
 """
 import argparse
-import importlib.metadata
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
+
+from machine import machine_info, positive_int  # noqa: E402  (bench/machine.py)
 
 import bvhio  # noqa: E402
 import numpy as np  # noqa: E402
@@ -126,26 +125,12 @@ def summarize(rows: list[dict]) -> dict:
     return {"totals": totals, "targets": targets}
 
 
-def cpu_model() -> str:
-    """The CPU's model name where Linux tells it, else platform.processor()."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
-def machine_info() -> dict:
-    return {"cpu": cpu_model(), "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count(), "platform": platform.platform(),
-            "python": platform.python_version(), "numpy": np.__version__,
-            "bvhio": importlib.metadata.version("bvhio")}
 
 
 def print_report(machine: dict, check: dict, rows: list[dict], summary: dict, args) -> None:
-    print(f"machine: {machine['cpu']} ({machine['processor']}), {machine['cpu_count']} CPUs, "
+    print(f"machine: {machine['cpu']}, {machine['cpu_count']} CPUs, "
           f"{machine['platform']}")
     print(f"python {machine['python']}, numpy {machine['numpy']}, bvhio {machine['bvhio']}")
     print(f"timing: ours best of {args.repeat}, bvhio best of {args.peer_repeat}; "
@@ -176,11 +161,6 @@ def print_report(machine: dict, check: dict, rows: list[dict], summary: dict, ar
           f"{'PASS' if ratio['ok'] else 'FAIL'}")
 
 
-def positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError("must be at least 1")
-    return value
 
 
 def parse_args() -> argparse.Namespace:
@@ -212,7 +192,7 @@ def main() -> None:
     check = check_agreement(check_path)
     rows = [measure_file(path, args.repeat, args.peer_repeat) for path in files]
     summary = summarize(rows)
-    machine = machine_info()
+    machine = machine_info("bvhio")
     if args.json:
         print(json.dumps({"machine": machine, "repeat": args.repeat, "peer_repeat": args.peer_repeat,
                           "agreement_check": check, "rows": rows, **summary}, indent=2))

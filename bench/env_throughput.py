@@ -32,17 +32,16 @@ Target: env steps/s >= 0.8 x raw physics steps/s at every N.
 Run from the repository root:  .venv/bin/python bench/env_throughput.py [--sizes 64 512] [--json]
 """
 import argparse
-import importlib.metadata
 import json
 import math
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
+
+from machine import machine_info, positive_int  # noqa: E402  (bench/machine.py)
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -202,20 +201,8 @@ def measure(n: int, steps: int, warmup: int, repeat: int, threads: int, corpus: 
     }
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
-def machine_info() -> dict:
-    return {"cpu": cpu_model(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
-            "python": platform.python_version(), "numpy": np.__version__,
-            "mujoco": importlib.metadata.version("mujoco")}
 
 
 def print_report(machine: dict, rows: list[dict], args, corpus: list[Path]) -> None:
@@ -256,11 +243,6 @@ def print_report(machine: dict, rows: list[dict], args, corpus: list[Path]) -> N
           f"(lowest {worst['ratio']:.3f} at N={worst['num_envs']})")
 
 
-def positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError("must be at least 1")
-    return value
 
 
 def parse_args() -> argparse.Namespace:
@@ -296,7 +278,7 @@ def main() -> int:
     for n in args.sizes:
         steps = args.steps or max(MIN_STEPS, math.ceil(args.env_steps / n))
         rows.append(measure(n, steps, args.warmup, args.repeat, args.threads, corpus, rng))
-    machine = machine_info()
+    machine = machine_info("mujoco")
     if args.json:
         print(json.dumps({"machine": machine, "threads": args.threads, "corpus": [p.name for p in corpus],
                           "rows": rows, "target_ratio": TARGET_RATIO,

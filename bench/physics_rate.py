@@ -33,17 +33,16 @@ the lowest qualifying rate is the recommended default. The default in the code
 Run from the repository root:  .venv/bin/python bench/physics_rate.py [--shared] [--seconds S] [--json]
 """
 import argparse
-import importlib.metadata
 import json
 import math
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
+
+from machine import machine_info, positive_int  # noqa: E402  (bench/machine.py)
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -158,20 +157,8 @@ def recommend(rows: list[dict]) -> tuple[dict, dict | None, dict]:
     return ref, (ok[0] if ok else None), verdict
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
-def machine_info() -> dict:
-    return {"cpu": cpu_model(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
-            "python": platform.python_version(), "numpy": np.__version__,
-            "mujoco": importlib.metadata.version("mujoco")}
 
 
 def print_report(machine: dict, rows: list[dict], corpus: list[str], args) -> None:
@@ -237,11 +224,6 @@ def rate_arg(text: str) -> float:
     return value
 
 
-def positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError("must be at least 1")
-    return value
 
 
 def positive_float(text: str) -> float:
@@ -286,7 +268,7 @@ def main() -> int:
         corpus += shared
     rows = [measure(rate, corpus, args.envs, args.seconds, args.seed, args.threads, args.early)
             for rate in sorted(set(args.rates))]
-    machine = machine_info()
+    machine = machine_info("mujoco")
     if args.json:
         ref, best, verdict = recommend(rows)
         print(json.dumps({"machine": machine, "corpus": corpus, "envs": args.envs, "seconds": args.seconds,
