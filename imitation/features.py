@@ -17,7 +17,7 @@ Z = np.array([0.0, 0.0, 1.0])
 
 def heading(q: np.ndarray) -> np.ndarray:
     """Yaw (...) radians of rotations q (..., 4): the direction the local +x axis faces."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 

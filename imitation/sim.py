@@ -139,6 +139,11 @@ def spatial_to_body_velocity(cvel: np.ndarray, xpos: np.ndarray, subtree_com: np
     """(..., nbody, 3) linear velocity at each body origin and angular velocity, world frame,
     from ``cvel`` (..., nbody, 6) taken at ``subtree_com`` of each body's tree root."""
     ang = np.array(cvel[..., :3])  # a copy: bound batch fields are read-only views
-    lin_at_com = cvel[..., 3:]
-    offset = xpos - subtree_com[..., root_of_body, :]
-    return lin_at_com + np.cross(ang, offset), ang
+    r = xpos - subtree_com[..., root_of_body, :]
+    lin = np.array(cvel[..., 3:])
+    # lin + ang x r, written out (np.cross costs more than the arithmetic on small arrays)
+    wx, wy, wz = ang[..., 0], ang[..., 1], ang[..., 2]
+    lin[..., 0] += wy * r[..., 2] - wz * r[..., 1]
+    lin[..., 1] += wz * r[..., 0] - wx * r[..., 2]
+    lin[..., 2] += wx * r[..., 1] - wy * r[..., 0]
+    return lin, ang
