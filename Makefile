@@ -46,6 +46,9 @@ test: install
 
 bench: install
 	$(PY) bench/bvh_load.py
+	$(PY) bench/retarget.py
+	$(PY) bench/env_throughput.py
+	$(PY) bench/physics_rate.py --shared
 
 fixtures: install
 	$(PY) data_fixtures/make_fixtures.py
