@@ -196,6 +196,26 @@ class ImitationEnv:
         reference["qvel"] = self.ref.qvel[rows]
         return reference
 
+    # --- checkpoints ------------------------------------------------------------------------
+
+    _BOOKKEEPING = ("clip", "frame", "steps", "yaw", "offset", "_fresh", "_ahead_rows")
+
+    def snapshot(self) -> tuple[dict[str, np.ndarray], dict]:
+        """The environments' full state as arrays (simulations, reference bookkeeping, cached
+        reference frame) and JSON (the RNG), so that a restored env steps exactly as this one."""
+        arrays = {f"sim.{k}": v for k, v in self.sim.snapshot().items()}
+        arrays.update({k: np.array(getattr(self, k)) for k in self._BOOKKEEPING})
+        arrays.update({f"ahead.{k}": np.array(v) for k, v in self._ahead.items()})
+        return arrays, {"rng": self.rng.bit_generator.state}
+
+    def restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
+        """Return to a ``snapshot``."""
+        self.sim.restore({k[4:]: v for k, v in arrays.items() if k.startswith("sim.")})
+        for k in self._BOOKKEEPING:
+            getattr(self, k)[...] = arrays[k]
+        self._ahead = {k[6:]: v.copy() for k, v in arrays.items() if k.startswith("ahead.")}
+        self.rng.bit_generator.state = meta["rng"]
+
     # --- the API ----------------------------------------------------------------------------
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:

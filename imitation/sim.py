@@ -121,6 +121,21 @@ class Simulation:
             return StepErrors(np.zeros(0, dtype=np.int64), [])
         return self._run(lambda: self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_VEL), ids)
 
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Everything the next step depends on (qpos, qvel, the solver's warm start, clocks)."""
+        return {"qpos": np.array(self.qpos), "qvel": np.array(self.qvel), "qacc_warmstart": np.array(self.qacc_warmstart),
+                "time": np.array(self.time), "clock": self._clock.copy()}
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        """Return to a ``snapshot``: the next step continues exactly as it would have."""
+        if arrays["qpos"].shape != self.qpos.shape:
+            raise ValueError(f"the snapshot holds {arrays['qpos'].shape[0]} simulations of nq "
+                             f"{arrays['qpos'].shape[1]}, this batch {self.num_envs} of nq {self.model.nq}")
+        self.set_state(np.arange(self.num_envs), arrays["qpos"], arrays["qvel"])
+        self.qacc_warmstart[:] = arrays["qacc_warmstart"]
+        self.time[:] = arrays["time"]
+        self._clock[:] = arrays["clock"]
+
     def body_velocities(self, ids: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """World linear velocity at each body's origin and angular velocity, (n, nbody, 3) each,
         of simulations ``ids`` (all by default), from MuJoCo's com-based ``cvel`` (rotation

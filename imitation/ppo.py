@@ -1,0 +1,481 @@
+"""PPO pre-training of MCP (or a baseline policy) on the imitation task, CleanRL-style.
+
+``train`` reads top to bottom: build the batch env, the policy, the optimisers and the
+normalisers; then per iteration collect ``num_envs x steps_per_env`` samples with the batch env
+(no Gymnasium wrapper), compute GAE(lambda) advantages and TD(lambda) returns (``gae``), update
+with the clipped PPO objective, log a row of ``metrics.csv`` and redraw ``learning_curve.png``,
+and checkpoint every ``checkpoint_every`` samples. Checkpoints are written at iteration
+boundaries and hold everything the next iteration depends on (parameters, optimiser state,
+normalisers, every RNG and the environments' full state), so ``resume=True`` continues exactly
+as an uninterrupted run would. Ctrl-C writes the last iteration boundary's checkpoint.
+At the end the MCP primitives are exported into ``out_dir/primitives/`` (``primitive_set``).
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from primo.files import atomic_open, atomic_write_bytes
+
+from . import policies
+from .imitation_env import ImitationConfig, ImitationEnv
+
+PRESETS = Path(__file__).resolve().parent / "presets"
+CHECKPOINT = "checkpoint.safetensors"
+CHECKPOINT_FORMAT = 1
+
+
+@dataclass
+class PPOConfig:
+    """num_envs x steps_per_env samples per iteration (the batch), split into minibatches of
+    ``minibatch`` for ``epochs`` passes. optimizer: "sgd" (with ``momentum``, as the paper's
+    tables) or "adam"; separate step sizes for the policy and the value function. clip: the
+    likelihood-ratio clip epsilon. gamma, lam: discount and TD(lambda) = GAE(lambda).
+    max_grad_norm: 0 for none. budget and checkpoint_every count samples."""
+
+    policy: str = "mcp"
+    policy_options: dict = field(default_factory=lambda: {"k": 8})
+    num_envs: int = 64
+    steps_per_env: int = 64
+    minibatch: int = 256
+    epochs: int = 1
+    optimizer: str = "sgd"
+    momentum: float = 0.9
+    policy_lr: float = 2e-5
+    value_lr: float = 1e-2
+    clip: float = 0.02
+    gamma: float = 0.95
+    lam: float = 0.95
+    entropy_coef: float = 0.0
+    max_grad_norm: float = 0.0
+    normalize_advantages: bool = True
+    obs_clip: float = 10.0
+    seed: int = 0
+    checkpoint_every: int = 1_000_000
+    budget: int = 20_000_000
+
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.steps_per_env
+
+    def validate(self) -> "PPOConfig":
+        for name in ("num_envs", "steps_per_env", "minibatch", "epochs", "budget", "checkpoint_every"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.optimizer not in ("sgd", "adam"):
+            raise ValueError(f"optimizer must be 'sgd' or 'adam', got {self.optimizer!r}")
+        if self.policy not in policies.POLICIES:
+            raise ValueError(f"unknown policy {self.policy!r}; known: {', '.join(policies.POLICIES)}")
+        if not 0 < self.clip:
+            raise ValueError(f"clip must be positive, got {self.clip}")
+        return self
+
+
+def load_preset(name_or_path: str | Path) -> PPOConfig:
+    """A preset by name (``imitation/presets/NAME.toml``) or a TOML file's path. Keys are
+    PPOConfig's fields; an unknown key is an error naming it (and the file)."""
+    path = Path(name_or_path)
+    if not path.suffix and not path.exists():
+        path = PRESETS / f"{name_or_path}.toml"
+        if not path.exists():
+            known = ", ".join(sorted(p.stem for p in PRESETS.glob("*.toml")))
+            raise ValueError(f"unknown preset {str(name_or_path)!r}; known: {known}, or a .toml file")
+    with open(path, "rb") as f:
+        try:
+            data = tomllib.load(f)
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"{path}: {e}") from None
+    fields = {f.name: f for f in dataclasses.fields(PPOConfig)}
+    for key, value in data.items():
+        if key not in fields:
+            raise ValueError(f"{path}: unknown key {key!r}; known: {', '.join(fields)}")
+        if key == "policy_options" and not isinstance(value, dict):
+            raise ValueError(f"{path}: policy_options must be a table")
+    try:
+        return PPOConfig(**data).validate()
+    except TypeError as e:
+        raise ValueError(f"{path}: {e}") from None
+
+
+# --- GAE(lambda) ---------------------------------------------------------------------------
+
+def gae(rewards, values, next_values, terminated, done, gamma: float, lam: float):
+    """Advantages and TD(lambda) returns (T, N) of a rollout.
+
+    values[t] = V(s_t); next_values[t] = V(s_{t+1}) of the observation that followed step t --
+    for a finished episode its final observation, not the next episode's first. terminated: no
+    bootstrap (the value after a fall is 0); done = terminated | truncated: the recursion stops
+    at an episode's end, and a truncated step still bootstraps with its final observation's value.
+    """
+    T = rewards.shape[0]
+    not_term = 1.0 - terminated.to(rewards.dtype)
+    not_done = 1.0 - done.to(rewards.dtype)
+    delta = rewards + gamma * next_values * not_term - values
+    adv = torch.zeros_like(rewards)
+    last = torch.zeros_like(rewards[0])
+    for t in reversed(range(T)):
+        last = delta[t] + gamma * lam * not_done[t] * last
+        adv[t] = last
+    return adv, adv + values
+
+
+# --- observation normalisation ---------------------------------------------------------------
+
+class RunningNorm(nn.Module):
+    """Running mean and variance of observations (float64, Chan's parallel update), applied as
+    (x - mean) / sqrt(var + eps), clipped to +-clip. Buffers, so they save with the model."""
+
+    def __init__(self, size: int, clip: float = 10.0, eps: float = 1e-8):
+        super().__init__()
+        self.clip, self.eps = float(clip), float(eps)
+        self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(size, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    def update(self, x: torch.Tensor) -> None:
+        x = x.reshape(-1, self.mean.shape[0]).to(torch.float64)
+        n = x.shape[0]
+        if n == 0:
+            return
+        bmean, bvar = x.mean(0), x.var(0, unbiased=False)
+        total = self.count + n
+        delta = bmean - self.mean
+        m2 = self.var * self.count + bvar * n + delta ** 2 * self.count * n / total
+        self.mean.copy_(self.mean + delta * n / total)
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = (x.to(torch.float64) - self.mean) / torch.sqrt(self.var + self.eps)
+        return y.clamp(-self.clip, self.clip).to(torch.float32)
+
+
+# --- checkpoints -----------------------------------------------------------------------------
+
+def env_state(env: ImitationEnv, state: np.ndarray, goal: np.ndarray) -> tuple[dict, dict]:
+    """The environments' snapshot and current observations as checkpoint tensors and JSON."""
+    arrays, meta = env.snapshot()
+    arrays.update({"state": state, "goal": goal})
+    return {f"env.{k}": torch.from_numpy(np.array(v)) for k, v in arrays.items()}, meta
+
+
+def restore_env(env: ImitationEnv, tensors: dict, meta: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Restore a checkpoint's environments; returns their observations (state, goal)."""
+    arrays = {k[4:]: v.numpy() for k, v in tensors.items() if k.startswith("env.")}
+    env.restore(arrays, meta)
+    return arrays["state"].copy(), arrays["goal"].copy()
+
+
+def optimizer_tensors(prefix: str, opt: torch.optim.Optimizer) -> tuple[dict, dict]:
+    """An optimiser's state: per-parameter tensors (momentum buffers, Adam moments and steps) as
+    tensors, the rest (param groups, scalar entries) as JSON."""
+    sd = opt.state_dict()
+    tensors, scalars = {}, {}
+    for pid, st in sd["state"].items():
+        for key, v in st.items():
+            if torch.is_tensor(v):
+                tensors[f"{prefix}.{pid}.{key}"] = v.detach().clone().contiguous()
+            else:
+                scalars[f"{pid}.{key}"] = v
+    return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
+
+
+def load_optimizer(prefix: str, opt: torch.optim.Optimizer, tensors: dict, meta: dict) -> None:
+    state: dict = {}
+    for name, v in tensors.items():
+        if name.startswith(prefix + "."):
+            pid, key = name[len(prefix) + 1:].split(".", 1)
+            state.setdefault(int(pid), {})[key] = v.clone()
+    for name, v in meta["scalars"].items():
+        pid, key = name.split(".", 1)
+        state.setdefault(int(pid), {})[key] = v
+    opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
+
+
+def read_checkpoint(path: Path) -> tuple[dict, dict]:
+    from safetensors.torch import load_file
+    from safetensors import safe_open
+    tensors = load_file(str(path))
+    with safe_open(str(path), "pt") as f:
+        meta = json.loads(f.metadata()["primo"])
+    if meta.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a primo checkpoint of format {CHECKPOINT_FORMAT}")
+    return tensors, meta
+
+
+def write_checkpoint(path: Path, tensors: dict, meta: dict) -> None:
+    from safetensors.torch import save
+    atomic_write_bytes(path, save(tensors, metadata={"primo": json.dumps(meta)}))
+
+
+# --- logging ---------------------------------------------------------------------------------
+
+def write_metrics(path: Path, rows: list[dict]) -> None:
+    columns: list[str] = []
+    for row in rows:
+        columns += [k for k in row if k not in columns]
+    with atomic_open(path, "w") as f:
+        w = csv.DictWriter(f, fieldnames=columns)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def read_metrics(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    def number(v):
+        if v in ("", None):
+            return math.nan
+        try:
+            return int(v)
+        except ValueError:
+            return float(v)
+    with open(path, newline="") as f:
+        return [{k: number(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def plot_learning_curve(path: Path, rows: list[dict]) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+    samples = [r["samples"] for r in rows]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    a.plot(samples, [r["reward"] for r in rows], label="reward / step")
+    for term in ("pose", "vel", "end", "com"):
+        if rows and f"r_{term}" in rows[0]:
+            a.plot(samples, [r[f"r_{term}"] for r in rows], label=term, alpha=0.6)
+    a.set_xlabel("samples"), a.set_ylabel("mean reward per step"), a.legend(fontsize=8)
+    b.plot(samples, [r["episode_length"] for r in rows])
+    b.set_xlabel("samples"), b.set_ylabel("mean episode length (steps)")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=80)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def file_hashes(clips: list) -> list[dict]:
+    out = []
+    for c in clips:
+        p = Path(c)
+        out.append({"file": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest()})
+    return out
+
+
+# --- the trainer -----------------------------------------------------------------------------
+
+def train(character: str, clips: list, config: PPOConfig, out_dir: str | Path, resume: bool = False,
+          progress: bool = True, env_config: ImitationConfig | None = None) -> dict:
+    """Pre-train ``config.policy`` by imitation of ``clips`` on ``character`` for ``config.budget``
+    samples, writing into ``out_dir`` (metrics.csv, learning_curve.png, checkpoint.safetensors,
+    primitives/). Returns the final metrics row plus paths."""
+    from tqdm import tqdm
+    from .primitive_set import export_primitives
+
+    cfg = config.validate()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt_path, metrics_path, curve_path = out / CHECKPOINT, out / "metrics.csv", out / "learning_curve.png"
+    if not resume and ckpt_path.exists():
+        raise ValueError(f"{out} already holds a checkpoint: pass --resume to continue it, or choose another --out")
+    if resume and not ckpt_path.exists():
+        raise ValueError(f"{ckpt_path}: no checkpoint to resume")
+
+    # Environments, policy, optimisers, normalisers, RNGs.
+    env = ImitationEnv(character, list(clips), num_envs=cfg.num_envs, seed=cfg.seed, config=env_config)
+    N, T = cfg.num_envs, cfg.steps_per_env
+    torch.manual_seed(cfg.seed)
+    policy = policies.build(cfg.policy, env.state_size, env.goal_size, env.action_size, **cfg.policy_options)
+    value_params = [p for n, p in policy.named_parameters() if n.startswith("value_net")]
+    policy_params = [p for n, p in policy.named_parameters() if not n.startswith("value_net")]
+
+    def make_opt(params, lr):
+        if cfg.optimizer == "sgd":
+            return torch.optim.SGD(params, lr=lr, momentum=cfg.momentum)
+        return torch.optim.Adam(params, lr=lr, eps=1e-5)
+
+    policy_opt, value_opt = make_opt(policy_params, cfg.policy_lr), make_opt(value_params, cfg.value_lr)
+    state_norm = RunningNorm(env.state_size, cfg.obs_clip)
+    goal_norm = RunningNorm(env.goal_size, cfg.obs_clip)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    iteration, samples = 0, 0
+    episode_len = np.zeros(N, dtype=np.int64)
+    rows: list[dict] = []
+
+    if resume:
+        tensors, meta = read_checkpoint(ckpt_path)
+        for key in ("policy", "num_envs", "steps_per_env", "seed", "policy_options"):
+            if meta["config"][key] != getattr(cfg, key):
+                raise ValueError(f"{ckpt_path}: {key} is {meta['config'][key]!r} in the checkpoint, "
+                                 f"{getattr(cfg, key)!r} now")
+        if meta["character"] != character:
+            raise ValueError(f"{ckpt_path}: character is {meta['character']!r} in the checkpoint, {character!r} now")
+        policy.load_state_dict({k[7:]: v for k, v in tensors.items() if k.startswith("policy.")})
+        state_norm.load_state_dict({k[11:]: v for k, v in tensors.items() if k.startswith("state_norm.")})
+        goal_norm.load_state_dict({k[10:]: v for k, v in tensors.items() if k.startswith("goal_norm.")})
+        load_optimizer("policy_opt", policy_opt, tensors, meta["policy_opt"])
+        load_optimizer("value_opt", value_opt, tensors, meta["value_opt"])
+        gen.set_state(tensors["torch_generator"])
+        episode_len[:] = tensors["episode_len"].numpy()
+        state, goal = restore_env(env, tensors, meta["env"])
+        iteration, samples = meta["iteration"], meta["samples"]
+        rows = [r for r in read_metrics(metrics_path) if r["samples"] <= samples]
+    else:
+        state, goal = env.reset(seed=cfg.seed)
+
+    def snapshot() -> tuple[dict, dict]:
+        """Everything the next iteration depends on, copied now (an iteration boundary)."""
+        tensors = {f"policy.{k}": v.detach().clone().contiguous() for k, v in policy.state_dict().items()}
+        tensors.update({f"state_norm.{k}": v.clone() for k, v in state_norm.state_dict().items()})
+        tensors.update({f"goal_norm.{k}": v.clone() for k, v in goal_norm.state_dict().items()})
+        pt, pm = optimizer_tensors("policy_opt", policy_opt)
+        vt, vm = optimizer_tensors("value_opt", value_opt)
+        et, em = env_state(env, state, goal)
+        tensors.update(pt), tensors.update(vt), tensors.update(et)
+        tensors["torch_generator"] = gen.get_state()
+        tensors["episode_len"] = torch.from_numpy(episode_len.copy())
+        meta = {"format": CHECKPOINT_FORMAT, "character": character, "iteration": iteration, "samples": samples,
+                "config": dataclasses.asdict(cfg), "policy_opt": pm, "value_opt": vm, "env": em,
+                "clips": [str(c) for c in clips]}
+        return tensors, meta
+
+    def obs(s, g) -> tuple[torch.Tensor, torch.Tensor]:
+        return state_norm(torch.from_numpy(s)), goal_norm(torch.from_numpy(g))
+
+    total_iters = math.ceil(cfg.budget / cfg.batch_size)
+    bar = tqdm(total=total_iters * cfg.batch_size, initial=samples, unit="samples", unit_scale=True,
+               disable=not progress, dynamic_ncols=True)
+    last = snapshot()
+    next_ckpt = (samples // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+    try:
+        while iteration < total_iters:
+            t0 = time.perf_counter()
+            # --- collect T steps of N environments with the current policy ----------------
+            b_s = torch.zeros(T, N, env.state_size)
+            b_g = torch.zeros(T, N, env.goal_size)
+            b_a = torch.zeros(T, N, env.action_size)
+            b_logp, b_v, b_next_v, b_r = (torch.zeros(T, N) for _ in range(4))
+            b_term, b_done = torch.zeros(T, N, dtype=torch.bool), torch.zeros(T, N, dtype=torch.bool)
+            raw_s, raw_g = [], []
+            terms: dict[str, float] = {}
+            finished_lengths: list[int] = []
+            for t in range(T):
+                raw_s.append(state), raw_g.append(goal)
+                s, g = obs(state, goal)
+                with torch.no_grad():
+                    dist = policy(s, g)
+                    action = dist.sample(gen)
+                    b_logp[t], b_v[t] = dist.log_prob(action), policy.value(s, g)
+                b_s[t], b_g[t], b_a[t] = s, g, action
+                state, goal, reward, terminated, truncated, info = env.step(action.numpy())
+                b_r[t] = torch.from_numpy(reward)
+                b_term[t], b_done[t] = torch.from_numpy(terminated), torch.from_numpy(terminated | truncated)
+                for k in ("pose", "vel", "end", "com"):
+                    if k in info:
+                        terms[k] = terms.get(k, 0.0) + float(np.mean(info[k])) / T
+                episode_len += 1
+                if "done" in info and len(info["done"]):
+                    done = info["done"]
+                    finished_lengths += episode_len[done].tolist()
+                    episode_len[done] = 0
+                    # Value of the final observation of finished episodes (bootstrap on truncation).
+                    fs, fg = obs(info["final_state"], info["final_goal"])
+                    with torch.no_grad():
+                        final_v = policy.value(fs, fg)
+                    b_next_v[t, torch.from_numpy(done)] = final_v
+                if t > 0:  # the previous step's next value: this step's value where it did not end
+                    keep = ~b_done[t - 1]
+                    b_next_v[t - 1, keep] = b_v[t, keep]
+            with torch.no_grad():
+                last_v = policy.value(*obs(state, goal))
+            keep = ~b_done[T - 1]
+            b_next_v[T - 1, keep] = last_v[keep]
+            adv, ret = gae(b_r, b_v, b_next_v, b_term, b_done, cfg.gamma, cfg.lam)
+            state_norm.update(torch.from_numpy(np.stack(raw_s)))
+            goal_norm.update(torch.from_numpy(np.stack(raw_g)))
+            collect_s = time.perf_counter() - t0
+
+            # --- PPO update -------------------------------------------------------------
+            B = N * T
+            f_s, f_g, f_a = b_s.reshape(B, -1), b_g.reshape(B, -1), b_a.reshape(B, -1)
+            f_logp, f_adv, f_ret = b_logp.reshape(B), adv.reshape(B), ret.reshape(B)
+            stats = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "approx_kl": 0.0, "clip_frac": 0.0}
+            n_mb = 0
+            for _ in range(cfg.epochs):
+                perm = torch.randperm(B, generator=gen)
+                for start in range(0, B, cfg.minibatch):
+                    idx = perm[start:start + cfg.minibatch]
+                    dist = policy(f_s[idx], f_g[idx])
+                    logp = dist.log_prob(f_a[idx])
+                    log_ratio = logp - f_logp[idx]
+                    ratio = log_ratio.exp()
+                    a = f_adv[idx]
+                    if cfg.normalize_advantages and len(idx) > 1:
+                        a = (a - a.mean()) / (a.std() + 1e-8)
+                    pg_loss = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * a).mean()
+                    entropy = dist.entropy().mean()
+                    v_loss = 0.5 * ((policy.value(f_s[idx], f_g[idx]) - f_ret[idx]) ** 2).mean()
+                    loss = pg_loss - cfg.entropy_coef * entropy + v_loss
+                    policy_opt.zero_grad(), value_opt.zero_grad()
+                    loss.backward()
+                    if cfg.max_grad_norm > 0:
+                        nn.utils.clip_grad_norm_(policy_params, cfg.max_grad_norm)
+                        nn.utils.clip_grad_norm_(value_params, cfg.max_grad_norm)
+                    policy_opt.step(), value_opt.step()
+                    with torch.no_grad():
+                        stats["policy_loss"] += pg_loss.item()
+                        stats["value_loss"] += v_loss.item()
+                        stats["entropy"] += entropy.item()
+                        stats["approx_kl"] += ((ratio - 1) - log_ratio).mean().item()
+                        stats["clip_frac"] += ((ratio - 1).abs() > cfg.clip).float().mean().item()
+                    n_mb += 1
+            iteration += 1
+            samples += B
+            elapsed = time.perf_counter() - t0
+
+            # --- log ----------------------------------------------------------------------
+            row = {"iteration": iteration, "samples": samples, "samples_per_s": B / elapsed,
+                   "collect_samples_per_s": B / collect_s, "reward": b_r.mean().item(),
+                   "episode_length": float(np.mean(finished_lengths)) if finished_lengths else math.nan,
+                   "episodes": len(finished_lengths), "falls": int(b_term.sum())}
+            row.update({f"r_{k}": v for k, v in terms.items()})
+            row.update({k: v / max(n_mb, 1) for k, v in stats.items()})
+            rows.append(row)
+            write_metrics(metrics_path, rows)
+            plot_learning_curve(curve_path, rows)
+            bar.update(B)
+            bar.set_postfix(reward=f"{row['reward']:.3f}", ep_len=f"{row['episode_length']:.1f}")
+
+            last = snapshot()
+            if samples >= next_ckpt or iteration >= total_iters:
+                write_checkpoint(ckpt_path, *last)
+                next_ckpt = (samples // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+    except KeyboardInterrupt:
+        write_checkpoint(ckpt_path, *last)  # the last iteration boundary: resume continues exactly
+        bar.close()
+        raise
+    bar.close()
+
+    final = rows[-1] if rows else {}
+    info = {"character": character, "k": cfg.policy_options.get("k") if cfg.policy == "mcp" else None,
+            "policy": cfg.policy, "state_size": env.state_size, "goal_size": env.goal_size,
+            "action_size": env.action_size, "clips": file_hashes([c for c in clips if isinstance(c, (str, Path))]),
+            "budget": cfg.budget, "samples": samples, "final_metrics": final}
+    exported = None
+    if cfg.policy == "mcp":
+        exported = export_primitives(policy, state_norm, info, out / "primitives")
+    return {**final, "samples": samples, "iteration": iteration, "checkpoint": str(ckpt_path),
+            "metrics": str(metrics_path), "learning_curve": str(curve_path),
+            "primitives": str(exported) if exported else None}

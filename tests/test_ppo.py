@@ -1,0 +1,189 @@
+"""PPO pre-training: GAE, presets, the trainer's outputs, exact resume, primitive sets, the CLI.
+
+Tiny budgets (4 environments x 16 steps per iteration) keep this file fast."""
+import csv
+import dataclasses
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from conftest import REPO
+from imitation import policies
+from imitation.ppo import PPOConfig, RunningNorm, gae, load_preset, train
+from imitation.primitive_set import export_primitives, load_primitives
+
+CLIPS = [REPO / "data_fixtures" / "humanoid" / "walk.json", REPO / "data_fixtures" / "humanoid" / "turn_left_fast.json"]
+TINY = PPOConfig(num_envs=4, steps_per_env=16, minibatch=32, epochs=2, budget=128, checkpoint_every=64)
+
+
+def reference_gae(rewards, values, next_values, terminated, truncated, gamma, lam):
+    """The slow, obvious loop: per environment, walk back; an episode's end stops the sum."""
+    T, N = rewards.shape
+    adv = torch.zeros(T, N, dtype=torch.float64)
+    for n in range(N):
+        running = 0.0
+        for t in reversed(range(T)):
+            if terminated[t, n]:
+                delta, running = rewards[t, n] - values[t, n], 0.0
+            elif truncated[t, n]:
+                delta, running = rewards[t, n] + gamma * next_values[t, n] - values[t, n], 0.0
+            else:
+                delta = rewards[t, n] + gamma * next_values[t, n] - values[t, n]
+            running = delta + gamma * lam * running
+            adv[t, n] = running
+    return adv, adv + values
+
+
+@pytest.mark.parametrize("case", ["none", "terminated", "truncated", "mixed"])
+def test_gae_matches_reference_loop(case):
+    g = torch.Generator().manual_seed(1)
+    T, N = 12, 5
+    r, v, nv = (torch.rand(T, N, generator=g, dtype=torch.float64) for _ in range(3))
+    term = torch.zeros(T, N, dtype=torch.bool)
+    trunc = torch.zeros(T, N, dtype=torch.bool)
+    if case in ("terminated", "mixed"):
+        term[3, 0] = term[7, 2] = term[T - 1, 4] = True
+    if case in ("truncated", "mixed"):
+        trunc[5, 1] = trunc[2, 2] = trunc[T - 1, 3] = True
+    adv, ret = gae(r, v, nv, term, term | trunc, 0.95, 0.9)
+    ref_adv, ref_ret = reference_gae(r, v, nv, term, trunc, 0.95, 0.9)
+    torch.testing.assert_close(adv, ref_adv)
+    torch.testing.assert_close(ret, ref_ret)
+    if case == "terminated":  # no bootstrap at a fall: the advantage is r - V there
+        assert adv[3, 0] == pytest.approx((r[3, 0] - v[3, 0]).item())
+    if case == "truncated":  # bootstrap with the final observation's value, nothing after it
+        assert adv[5, 1] == pytest.approx((r[5, 1] + 0.95 * nv[5, 1] - v[5, 1]).item())
+
+
+def test_running_norm_matches_batch_statistics():
+    x = torch.randn(300, 7, dtype=torch.float64) * 3 + 2
+    norm = RunningNorm(7)
+    for chunk in x.split(64):
+        norm.update(chunk)
+    torch.testing.assert_close(norm.mean, x.mean(0))
+    torch.testing.assert_close(norm.var, x.var(0, unbiased=False))
+
+
+def test_presets_load_and_unknown_key_errors(tmp_path):
+    mcp = load_preset("mcp_humanoid")
+    assert (mcp.batch_size, mcp.minibatch, mcp.optimizer, mcp.momentum) == (4096, 256, "sgd", 0.9)
+    assert (mcp.gamma, mcp.lam, mcp.clip, mcp.policy_lr, mcp.value_lr) == (0.95, 0.95, 0.02, 2e-5, 1e-2)
+    assert mcp.policy == "mcp" and mcp.policy_options == {"k": 8}
+    assert load_preset("scratch_humanoid").policy == "scratch"
+    fast = load_preset("fast")
+    assert (fast.optimizer, fast.clip, fast.policy_lr, fast.minibatch, fast.epochs) == ("adam", 0.2, 3e-4, 512, 4)
+    bad = tmp_path / "bad.toml"
+    bad.write_text('policy = "mcp"\nlearning_rate = 1e-3\n')
+    with pytest.raises(ValueError, match="learning_rate"):
+        load_preset(bad)
+    with pytest.raises(ValueError, match="unknown preset"):
+        load_preset("no_such_preset")
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    result = train("humanoid", CLIPS, TINY, out, progress=False)
+    return out, result
+
+
+def test_train_writes_metrics_curve_checkpoint_and_primitives(tiny_run):
+    out, result = tiny_run
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert [int(r["samples"]) for r in rows] == [64, 128]
+    for column in ("samples_per_s", "reward", "episode_length", "r_pose", "r_vel", "r_end", "r_com",
+                   "policy_loss", "value_loss"):
+        assert column in rows[0]
+    assert (out / "learning_curve.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "checkpoint.safetensors").exists()
+    manifest = json.loads((out / "primitives" / "manifest.json").read_text())
+    assert manifest["character"] == "humanoid" and manifest["k"] == 8 and manifest["normaliser"]
+    assert (manifest["state_size"], manifest["action_size"]) == (196, 28)
+    assert [len(c["sha256"]) for c in manifest["clips"]] == [64, 64] and manifest["budget"] == 128
+    assert result["samples"] == 128
+    with pytest.raises(ValueError, match="--resume"):  # a run folder is not overwritten by accident
+        train("humanoid", CLIPS, TINY, out, progress=False)
+
+
+def test_resume_is_exact(tiny_run, tmp_path):
+    from safetensors.torch import load_file
+    out, _ = tiny_run
+    train("humanoid", CLIPS, dataclasses.replace(TINY, budget=64), tmp_path, progress=False)
+    train("humanoid", CLIPS, TINY, tmp_path, resume=True, progress=False)
+    straight, resumed = load_file(out / "checkpoint.safetensors"), load_file(tmp_path / "checkpoint.safetensors")
+    assert straight.keys() == resumed.keys()
+    differ = [k for k in straight if not torch.equal(straight[k], resumed[k])]
+    assert differ == []
+    rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))
+    assert [int(r["samples"]) for r in rows] == [64, 128]
+
+
+def test_primitive_set_round_trip_and_mismatches(tmp_path):
+    torch.manual_seed(0)
+    policy = policies.build("mcp", 196, 392, 28, k=4)
+    norm = RunningNorm(196)
+    norm.update(torch.randn(10, 196))
+    info = {"character": "humanoid", "state_size": 196, "goal_size": 392, "action_size": 28, "clips": [],
+            "budget": 1, "final_metrics": {"reward": float("nan")}}
+    export_primitives(policy, norm, info, tmp_path)
+    tensors, manifest = load_primitives(tmp_path, character="humanoid", state_size=196, action_size=28)
+    assert manifest["k"] == 4
+    for name, p in policy.named_parameters():
+        if name.startswith("primitive_"):
+            assert torch.equal(tensors[name], p.detach())
+        else:
+            assert name not in tensors
+    assert torch.equal(tensors["state_norm.mean"], norm.mean)
+    for field, kwargs in (("character", {"character": "biped"}), ("state_size", {"state_size": 105}),
+                          ("action_size", {"action_size": 17})):
+        with pytest.raises(ValueError, match=field):
+            load_primitives(tmp_path / "manifest.json", **kwargs)
+    with pytest.raises(ValueError, match="primitive_"):
+        export_primitives(policies.build("scratch", 196, 392, 28), norm, info, tmp_path / "scratch")
+
+
+def primo(*args):
+    r = subprocess.run([sys.executable, "-m", "primo", *map(str, args)], capture_output=True, text=True, cwd=REPO)
+    assert "Traceback" not in r.stderr, r.stderr
+    return r
+
+
+def test_cli_pretrain_tiny_budget_and_bad_preset(tmp_path):
+    preset = tmp_path / "tiny.toml"
+    preset.write_text('policy = "mcp"\nsteps_per_env = 16\nminibatch = 32\n[policy_options]\nk = 4\n')
+    out = tmp_path / "run"
+    r = primo("pretrain", "--clips", CLIPS[0].parent, "--preset", preset, "--budget", "64", "--num-envs", "4",
+              "--out", out, "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert "trained 64 samples" in r.stdout and (out / "primitives" / "primitives.safetensors").exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text("epochz = 3\n")
+    r = primo("pretrain", "--clips", CLIPS[0], "--preset", bad, "--out", tmp_path / "bad_run")
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1 and "epochz" in r.stderr
+    help_text = primo("pretrain", "--help").stdout
+    for flag in ("--character", "--clips", "--preset", "--budget", "--out", "--seed", "--resume", "--num-envs"):
+        assert flag in help_text
+
+
+def test_ctrl_c_checkpoints_the_last_iteration_and_resume_is_exact(tiny_run, tmp_path, monkeypatch):
+    from safetensors.torch import load_file
+    from imitation.imitation_env import ImitationEnv
+    out, _ = tiny_run
+    step, calls = ImitationEnv.step, []
+
+    def interrupted(self, actions):
+        calls.append(1)
+        if len(calls) == 20:  # in the second iteration's rollout
+            raise KeyboardInterrupt
+        return step(self, actions)
+
+    monkeypatch.setattr(ImitationEnv, "step", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train("humanoid", CLIPS, dataclasses.replace(TINY, checkpoint_every=10 ** 6), tmp_path, progress=False)
+    monkeypatch.setattr(ImitationEnv, "step", step)
+    train("humanoid", CLIPS, TINY, tmp_path, resume=True, progress=False)
+    straight, resumed = load_file(out / "checkpoint.safetensors"), load_file(tmp_path / "checkpoint.safetensors")
+    assert [k for k in straight if not torch.equal(straight[k], resumed[k])] == []
