@@ -1,7 +1,9 @@
-"""imitation/: batched MuJoCo simulation, the imitation task and its Gymnasium vector envs.
+"""imitation/: batched MuJoCo simulation, the imitation and direction tasks (Gymnasium vector
+envs), the MCP and Scratch policies (``policies``), PPO pre-training (``ppo``) and primitive
+sets (``primitive_set``).
 
-Importing it registers ``primo/Imitation-v0`` and ``primo/Direction-v0`` with Gymnasium. MCP
-policies, PPO and the transfer tasks are the next issues.
+Importing it registers ``primo/Imitation-v0`` and ``primo/Direction-v0`` with Gymnasium. The
+transfer tasks are the next issue.
 """
 from .direction_env import DirectionConfig, DirectionEnv
 from .imitation_env import ImitationConfig, ImitationEnv
