@@ -16,6 +16,10 @@ import torch
 from torch import nn
 
 
+#: Bounds of a primitive's log standard deviation (actions live in about [-1, 1]).
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
+
+
 @dataclass
 class ActionDistribution:
     """A diagonal Gaussian: mean and std (B, A)."""
@@ -91,7 +95,8 @@ class MCPPolicy(nn.Module):
         h = torch.relu(torch.einsum("bi,kio->bko", h, self.primitive_hidden) + self.primitive_hidden_bias)
         out = torch.einsum("bki,kio->bko", h, self.primitive_heads) + self.primitive_heads_bias
         mean, log_std = out[..., :self.action_size], out[..., self.action_size:]
-        return mean, torch.exp(2.0 * log_std)
+        # Bounded, so that no primitive collapses to a point mass (and log-likelihoods to inf).
+        return mean, torch.exp(2.0 * log_std.clamp(LOG_STD_MIN, LOG_STD_MAX))
 
     def gate(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """Weights w(s, g) (B, k) in [0, 1]."""

@@ -43,7 +43,8 @@ class PPOConfig:
     ``minibatch`` for ``epochs`` passes. optimizer: "sgd" (with ``momentum``, as the paper's
     tables) or "adam"; separate step sizes for the policy and the value function. clip: the
     likelihood-ratio clip epsilon. gamma, lam: discount and TD(lambda) = GAE(lambda).
-    max_grad_norm: 0 for none. budget and checkpoint_every count samples."""
+    max_grad_norm: 0 for none. target_kl: end an iteration's epochs early once the approximate
+    KL to the collecting policy passes it (0 for never). budget and checkpoint_every count samples."""
 
     policy: str = "mcp"
     policy_options: dict = field(default_factory=lambda: {"k": 8})
@@ -60,6 +61,7 @@ class PPOConfig:
     lam: float = 0.95
     entropy_coef: float = 0.0
     max_grad_norm: float = 0.0
+    target_kl: float = 0.0
     normalize_advantages: bool = True
     obs_clip: float = 10.0
     seed: int = 0
@@ -414,6 +416,8 @@ def train(character: str, clips: list, config: PPOConfig, out_dir: str | Path, r
             stats = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "approx_kl": 0.0, "clip_frac": 0.0}
             n_mb = 0
             for _ in range(cfg.epochs):
+                if cfg.target_kl > 0 and n_mb and stats["approx_kl"] / n_mb > cfg.target_kl:
+                    break  # the policy moved far enough from the one that collected the batch
                 perm = torch.randperm(B, generator=gen)
                 for start in range(0, B, cfg.minibatch):
                     idx = perm[start:start + cfg.minibatch]
@@ -428,6 +432,10 @@ def train(character: str, clips: list, config: PPOConfig, out_dir: str | Path, r
                     entropy = dist.entropy().mean()
                     v_loss = 0.5 * ((policy.value(f_s[idx], f_g[idx]) - f_ret[idx]) ** 2).mean()
                     loss = pg_loss - cfg.entropy_coef * entropy + v_loss
+                    if not torch.isfinite(loss):
+                        raise FloatingPointError(
+                            f"training diverged at iteration {iteration + 1} (non-finite loss); {out_dir} keeps the "
+                            "last checkpoint: lower the step sizes or the clip, or set target_kl, and --resume")
                     policy_opt.zero_grad(), value_opt.zero_grad()
                     loss.backward()
                     if cfg.max_grad_norm > 0:

@@ -31,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)
-    except (ValueError, KeyError, OSError) as e:  # MotionFormatError is a ValueError
+    except (ValueError, KeyError, OSError, FloatingPointError) as e:  # MotionFormatError is a ValueError
         msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
         if isinstance(e, OSError) and e.filename and str(e.filename) not in msg:
             msg = f"{e.filename}: {e.strerror or msg}"

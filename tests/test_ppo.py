@@ -187,3 +187,18 @@ def test_ctrl_c_checkpoints_the_last_iteration_and_resume_is_exact(tiny_run, tmp
     train("humanoid", CLIPS, TINY, tmp_path, resume=True, progress=False)
     straight, resumed = load_file(out / "checkpoint.safetensors"), load_file(tmp_path / "checkpoint.safetensors")
     assert [k for k in straight if not torch.equal(straight[k], resumed[k])] == []
+
+
+def test_divergence_stops_training_with_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setattr(policies.ActionDistribution, "log_prob",
+                        lambda self, action: torch.full(action.shape[:1], float("nan")))
+    with pytest.raises(FloatingPointError, match="diverged at iteration 1"):
+        train("humanoid", CLIPS, TINY, tmp_path / "run", progress=False)
+
+
+def test_primitive_log_std_is_bounded():
+    policy = policies.build("mcp", 196, 392, 28, k=2)
+    with torch.no_grad():
+        policy.primitive_heads_bias[:, 28:] = -50.0
+    _, variance = policy.primitives(torch.zeros(1, 196))
+    assert variance.min().item() == pytest.approx(float(torch.exp(torch.tensor(2 * policies.LOG_STD_MIN))), rel=1e-5)
