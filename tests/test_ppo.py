@@ -202,3 +202,18 @@ def test_primitive_log_std_is_bounded():
         policy.primitive_heads_bias[:, 28:] = -50.0
     _, variance = policy.primitives(torch.zeros(1, 196))
     assert variance.min().item() == pytest.approx(float(torch.exp(torch.tensor(2 * policies.LOG_STD_MIN))), rel=1e-5)
+
+
+def test_eval_reports_policy_and_random(tiny_run):
+    out, _ = tiny_run
+    r = subprocess.run([sys.executable, "-m", "primo", "eval", "--run", str(out), "--clips", *map(str, CLIPS),
+                        "--episodes", "4", "--num-envs", "4", "--json"], capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    report = json.loads(r.stdout)
+    for name in ("policy", "random"):
+        assert set(report[name]) >= {"mean_reward_per_step", "mean_episode_length", "fall_rate", "terms"}
+        assert 0 <= report[name]["fall_rate"] <= 1 and report[name]["episodes"] >= 4
+        assert set(report[name]["terms"]) == {"pose", "vel", "end", "com"}
+    r = subprocess.run([sys.executable, "-m", "primo", "eval", "--run", str(out), "--character", "trex",
+                        "--clips", *map(str, CLIPS)], capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 1 and "trained on the humanoid" in r.stderr and "Traceback" not in r.stderr

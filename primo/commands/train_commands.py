@@ -1,4 +1,5 @@
-"""``primo pretrain``: pre-train MCP primitives (or a baseline) by imitation of a clip corpus."""
+"""``primo pretrain`` (MCP primitives, or a baseline, by imitation of a clip corpus) and
+``primo eval`` (a trained run against a random-action policy)."""
 from __future__ import annotations
 
 import argparse
@@ -64,6 +65,63 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the final metrics as one JSON object")
     p.set_defaults(run=run_pretrain)
+
+    p = sub.add_parser(
+        "eval", help="evaluate a pre-trained run on the imitation task, next to a random-action policy",
+        description="Play whole episodes of the imitation task with a run's policy (deterministic: its mean "
+                    "action) and with uniform random actions, and report for each the mean reward per step, each "
+                    "reward term, the mean episode length (control steps) and the fall rate (episodes ended by a "
+                    "fall). With --json, one line: {\"policy\": {...}, \"random\": {...}}.")
+    p.add_argument("--run", dest="run_dir", type=Path, required=True, metavar="DIR",
+                   help="a `primo pretrain` run folder (its checkpoint)")
+    p.add_argument("--task", default="imitation", choices=("imitation",), help="the task (default imitation)")
+    p.add_argument("--character", choices=[c for c in characters.NAMES if c != "ant"],
+                   help="character (default: the run's; another one is refused)")
+    p.add_argument("--clips", nargs="+", type=Path, required=True, metavar="DIR|FILE",
+                   help="reference clips to imitate: files or folders, as for pretrain")
+    p.add_argument("--episodes", type=int, default=64, help="episodes per policy (default 64)")
+    p.add_argument("--num-envs", type=int, default=32, help="parallel simulations (default 32)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the starts and the random actions (default 0)")
+    p.add_argument("--render", type=Path, metavar="OUT.png|.gif|.mp4",
+                   help="also render the policy's first episode in environment 0")
+    p.add_argument("--json", action="store_true", help="print one JSON line instead of a table")
+    p.set_defaults(run=run_eval)
+
+
+def run_eval(args) -> int:
+    from imitation import ImitationEnv
+    from imitation.evaluate import evaluate, load_run, random_actor
+
+    if args.episodes < 1 or args.num_envs < 1:
+        raise ValueError("--episodes and --num-envs must be at least 1")
+    act, meta = load_run(args.run_dir)
+    character = args.character or meta["character"]
+    if character != meta["character"]:
+        raise ValueError(f"{args.run_dir} was trained on the {meta['character']}, not the {character}")
+    clips = clip_files(args.clips)
+    report = {}
+    for name, actor_of in (("policy", lambda env: act), ("random", lambda env: random_actor(env.action_size, args.seed))):
+        env = ImitationEnv(character, clips, num_envs=args.num_envs, seed=args.seed)
+        report[name] = evaluate(env, actor_of(env), args.episodes, record=bool(args.render) and name == "policy")
+    qpos = report["policy"].pop("qpos", None)
+    if args.render:
+        from motion import render
+        render.check_rendering()
+        frames = render.render_frames(env.sim.character, qpos)
+        kind, where = render.save(frames, args.render, fps=env.sim.control_hz)
+        report["render"] = str(where)
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    print(f"{'':<8}{'reward/step':>12}{'episode len':>12}{'fall rate':>10}  terms (pose, vel, end, com)")
+    for name in ("policy", "random"):
+        r = report[name]
+        t = r["terms"]
+        print(f"{name:<8}{r['mean_reward_per_step']:>12.3f}{r['mean_episode_length']:>12.1f}{r['fall_rate']:>10.2f}  "
+              f"{t['pose']:.3f}, {t['vel']:.3f}, {t['end']:.3f}, {t['com']:.3f}")
+    if args.render:
+        print(f"rendered the policy's first episode: {report['render']}")
+    return 0
 
 
 def run_pretrain(args) -> int:

@@ -1,0 +1,90 @@
+"""Evaluating a trained policy on the imitation task, next to a random-action policy.
+
+``load_run`` rebuilds a run's policy and observation normalisers from its checkpoint;
+``evaluate`` plays whole episodes (deterministic actions: the policy's mean) on the batch env and
+reports the mean reward per step, each reward term, the mean episode length and the fall rate
+(the fraction of episodes that end by a fall rather than at a clip's end or the time limit).
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from motion import characters
+
+from . import policies
+from .imitation_env import ImitationEnv
+from .ppo import CHECKPOINT, PPOConfig, RunningNorm, read_checkpoint
+
+Actor = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def load_run(run_dir: str | Path) -> tuple[Actor, dict]:
+    """The deterministic actor (state (N, S), goal (N, G)) -> actions (N, A) of a run's last
+    checkpoint, and the checkpoint's metadata (character, config, ...)."""
+    path = Path(run_dir) / CHECKPOINT
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no checkpoint (is {run_dir} a `primo pretrain` run folder?)")
+    tensors, meta = read_checkpoint(path)
+    fields = {f.name for f in dataclasses.fields(PPOConfig)}
+    cfg = PPOConfig(**{k: v for k, v in meta["config"].items() if k in fields})
+    policy_state = {k[7:]: v for k, v in tensors.items() if k.startswith("policy.")}
+    character = characters.load(meta["character"])
+    state_size, goal_size, action_size = character.state_size, 2 * character.state_size, character.action_size
+    policy = policies.build(cfg.policy, state_size, goal_size, action_size, **cfg.policy_options)
+    policy.load_state_dict(policy_state)
+    policy.eval()
+    state_norm, goal_norm = RunningNorm(state_size, cfg.obs_clip), RunningNorm(goal_size, cfg.obs_clip)
+    state_norm.load_state_dict({k[11:]: v for k, v in tensors.items() if k.startswith("state_norm.")})
+    goal_norm.load_state_dict({k[10:]: v for k, v in tensors.items() if k.startswith("goal_norm.")})
+
+    @torch.no_grad()
+    def act(state: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        dist = policy(state_norm(torch.from_numpy(state)), goal_norm(torch.from_numpy(goal)))
+        return dist.mean.clamp(-1.0, 1.0).numpy()
+
+    return act, meta
+
+
+def random_actor(action_size: int, seed: int) -> Actor:
+    """Uniform actions in [-1, 1]: the untrained baseline measured alongside."""
+    rng = np.random.default_rng(seed)
+    return lambda state, goal: rng.uniform(-1.0, 1.0, (len(state), action_size))
+
+
+def evaluate(env: ImitationEnv, actor: Actor, episodes: int, record: bool = False) -> dict:
+    """Play until ``episodes`` episodes have finished. Returns mean_reward_per_step,
+    mean_episode_length (control steps), fall_rate, terms (each reward term per step), episodes,
+    and with ``record`` the qpos (F, nq) of environment 0's first episode, for rendering."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    state, goal = env.reset()
+    lengths = np.zeros(env.num_envs, dtype=np.int64)
+    rewards, terms, finished, falls = [], {}, [], 0
+    frames, recording = [np.array(env.sim.qpos[0])], record
+    while len(finished) < episodes:
+        state, goal, reward, terminated, truncated, info = env.step(actor(state, goal))
+        rewards.append(reward)
+        for k in ("pose", "vel", "end", "com"):
+            terms.setdefault(k, []).append(info[k])
+        lengths += 1
+        done = terminated | truncated
+        if recording:
+            if done[0]:
+                recording = False
+            else:
+                frames.append(np.array(env.sim.qpos[0]))
+        for i in np.flatnonzero(done):
+            finished.append(int(lengths[i]))
+            falls += int(terminated[i])
+        lengths[done] = 0
+    out = {"mean_reward_per_step": float(np.mean(rewards)), "mean_episode_length": float(np.mean(finished)),
+           "fall_rate": falls / len(finished), "terms": {k: float(np.mean(v)) for k, v in terms.items()},
+           "episodes": len(finished)}
+    if record:
+        out["qpos"] = np.stack(frames)
+    return out
