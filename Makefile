@@ -49,6 +49,7 @@ bench: install
 	$(PY) bench/retarget.py
 	$(PY) bench/env_throughput.py
 	$(PY) bench/physics_rate.py --shared
+	$(PY) bench/train_throughput.py
 
 fixtures: install
 	$(PY) data_fixtures/make_fixtures.py
