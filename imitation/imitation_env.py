@@ -181,20 +181,22 @@ class ImitationEnv:
         return features[0], np.concatenate([features[1], features[2]], axis=1)
 
     def _reference_now(self, rows: np.ndarray) -> dict[str, np.ndarray]:
-        """The reference at ``rows`` (N,) in each environment's world: the previous step's first
-        goal frame where it still applies, aligned anew where the reference switched."""
+        """What the reward needs of the reference at ``rows`` (N,): its root rotation and centre
+        of mass in each environment's world (the previous step's first goal frame where it still
+        applies, aligned anew where the reference switched), and its frame-free parts."""
         stale = np.flatnonzero(self._ahead_rows != rows)
         if len(stale) == len(rows):
-            reference = aligned(self.ref, rows, self.yaw, self.offset)
+            placed = aligned(self.ref, rows, self.yaw, self.offset)
+            root, com = placed["xquat"][:, 0], placed["com"]
         else:
-            reference = dict(self._ahead)
+            root, com = self._ahead["xquat"][:, 0], self._ahead["com"]
             if len(stale):
                 fresh = aligned(self.ref, rows[stale], self.yaw[stale], self.offset[stale])
-                for k in reference:
-                    reference[k] = reference[k].copy()
-                    reference[k][stale] = fresh[k]
-        reference["qvel"] = self.ref.qvel[rows]
-        return reference
+                root, com = root.copy(), com.copy()
+                root[stale], com[stale] = fresh["xquat"][:, 0], fresh["com"]
+        local = self.ref.local[rows]
+        local[:, 0] = root
+        return {"local": local, "ends": self.ref.ends[rows], "com": com, "qvel": self.ref.qvel[rows]}
 
     # --- checkpoints ------------------------------------------------------------------------
 

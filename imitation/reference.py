@@ -20,6 +20,7 @@ from motion.characters import Character, CharacterMotion
 from motion.characters.character_motion import is_character_motion
 
 from .features import yaw_multiply, yaw_quat, yaw_rotate
+from .reward import local_rotations, relative_to_root
 from .sim import spatial_to_body_velocity
 
 MIN_FRAMES = 4  # three control steps: a start, a step, and the step's two-frame goal
@@ -31,7 +32,9 @@ class Reference:
 
     qpos (R, nq), qvel (R, nv); xquat (R, B, 4); vectors (R, 3 B + 1, 3): xpos, linvel and
     angvel of the B bodies and the world centre of mass, side by side so that one gather and
-    one rotation align them all (``xpos``, ``linvel``, ``angvel``, ``com`` are views);
+    one rotation align them all (``xpos``, ``linvel``, ``angvel``, ``com`` are views); for the
+    reward, which alignment does not change, local (R, B, 4) rotations in the parents' frames and
+    ends (R, E, 3) the end effectors relative to the root in its heading frame;
     start (C,), length (C,) rows of each clip; names (C,).
     """
 
@@ -42,6 +45,8 @@ class Reference:
     qvel: np.ndarray
     xquat: np.ndarray
     vectors: np.ndarray
+    local: np.ndarray
+    ends: np.ndarray
 
     @property
     def num_clips(self) -> int:
@@ -99,8 +104,12 @@ def build_reference(character: Character, motions: list[CharacterMotion], contro
     lengths = np.array([m.num_frames for m in motions])
     com = np.array(out["subtree_com"])[:, 1:2]
     vectors = np.concatenate([xpos[:, 1:], lin[:, 1:], ang[:, 1:], com], axis=1)
+    parents = model.body_parentid[1:] - 1
+    ends = np.array([character.body_id(n) - 1 for n in character.end_effectors])
     return Reference(names=[m.source for m in motions], start=np.concatenate([[0], np.cumsum(lengths)[:-1]]),
-                     length=lengths, qpos=qpos, qvel=qvel, xquat=xquat[:, 1:], vectors=vectors)
+                     length=lengths, qpos=qpos, qvel=qvel, xquat=xquat[:, 1:], vectors=vectors,
+                     local=local_rotations(xquat[:, 1:], parents),
+                     ends=relative_to_root(xpos[:, 1:], xquat[:, 1], ends))
 
 
 def aligned(ref: Reference, rows: np.ndarray, yaw: np.ndarray, offset: np.ndarray) -> dict[str, np.ndarray]:

@@ -36,24 +36,23 @@ def local_rotations(xquat: np.ndarray, parents: np.ndarray) -> np.ndarray:
     return quat.multiply(quat.conjugate(parent_q), xquat)
 
 
-def _relative_to_root(xpos: np.ndarray, root_quat: np.ndarray, bodies: np.ndarray) -> np.ndarray:
+def relative_to_root(xpos: np.ndarray, root_quat: np.ndarray, bodies: np.ndarray) -> np.ndarray:
+    """(N, E, 3) positions of ``bodies`` relative to the root (body 0), in its heading frame."""
     return yaw_rotate(-heading(root_quat), xpos[:, bodies] - xpos[:, :1])
 
 
 def imitation_reward(cfg: RewardConfig, sim: dict[str, np.ndarray], ref: dict[str, np.ndarray],
                      parents: np.ndarray, end_effectors: np.ndarray, vel_dofs: np.ndarray) -> dict[str, np.ndarray]:
-    """Reward (N,) and its terms for simulated bodies ``sim`` against reference ``ref``, each a
-    dict with xpos, xquat (N, B, ...), com (N, 3) and qvel (N, nv). Returns "reward",
-    "pose", "vel", "end", "com"."""
-    n = len(sim["xquat"])
-    # Simulated and reference bodies stacked: each step below is one array operation for both.
-    xquat = np.concatenate([sim["xquat"], ref["xquat"]])
-    local = local_rotations(xquat, parents)
-    dq = quat.multiply(quat.conjugate(local[:n]), local[n:])
+    """Reward (N,) and its terms for simulated bodies ``sim`` (xpos, xquat (N, B, ...), com
+    (N, 3), qvel (N, nv)) against the reference ``ref``: its ``local`` rotations (N, B, 4) (the
+    root's in the world), ``ends`` (N, E, 3) end effectors relative to its root in its heading
+    frame, com and qvel (both frame-free but the root's, precomputed per reference frame).
+    Returns "reward", "pose", "vel", "end", "com"."""
+    dq = quat.multiply(quat.conjugate(local_rotations(sim["xquat"], parents)), ref["local"])
     pose_err = np.sum(quat.angle(dq) ** 2, axis=1)
     vel_err = np.sum((ref["qvel"][:, vel_dofs] - sim["qvel"][:, vel_dofs]) ** 2, axis=1)
-    ends = _relative_to_root(np.concatenate([sim["xpos"], ref["xpos"]]), xquat[:, 0], end_effectors)
-    end_err = np.sum(np.sum((ends[n:] - ends[:n]) ** 2, axis=-1), axis=1)
+    ends = relative_to_root(sim["xpos"], sim["xquat"][:, 0], end_effectors)
+    end_err = np.sum(np.sum((ref["ends"] - ends) ** 2, axis=-1), axis=1)
     com_err = np.sum((ref["com"] - sim["com"]) ** 2, axis=1)
     terms = {"pose": np.exp(-cfg.k_pose * pose_err), "vel": np.exp(-cfg.k_vel * vel_err),
              "end": np.exp(-cfg.k_end * end_err), "com": np.exp(-cfg.k_com * com_err)}
