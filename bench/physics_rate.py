@@ -77,7 +77,7 @@ class Timed:
 
 def replay_actions(env: ImitationEnv, hinge_qpos: np.ndarray) -> np.ndarray:
     """Actions (N, nu) whose PD targets are the reference's hinge angles one frame ahead."""
-    q_next = env.ref.qpos[env._rows(1)][:, hinge_qpos]
+    q_next = env.reference_qpos(ahead=1)[:, hinge_qpos]
     return env.actions_for(q_next)
 
 

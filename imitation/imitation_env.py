@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from motion.characters import CharacterMotion
 
 from .features import body_features, heading
 from .reference import aligned, aligned_state, build_reference, load_motions
@@ -67,11 +66,7 @@ class ImitationEnv:
         self.sim = Simulation(character, num_envs, cfg.physics_hz, cfg.control_hz, cfg.nthread)
         ch = self.character = self.sim.character
         model = ch.model
-        motions = [c if isinstance(c, CharacterMotion) else None for c in clips]
-        files = [c for c in clips if not isinstance(c, CharacterMotion)]
-        loaded = iter(load_motions(ch, files, cfg.control_hz)) if files else iter(())
-        motions = [m if m is not None else next(loaded) for m in motions]
-        self.ref = build_reference(ch, motions, cfg.control_hz)
+        self.ref = build_reference(ch, load_motions(ch, list(clips), cfg.control_hz), cfg.control_hz)
         self.num_envs = num_envs
         self.state_size = ch.state_size
         self.goal_size = 2 * ch.state_size
@@ -231,6 +226,11 @@ class ImitationEnv:
         """PD targets (N, nu) rad for actions (N, nu): the default pose plus the action times
         ``action_scale`` times each joint's reach (MuJoCo clamps targets to the range)."""
         return self._default_target + actions * (self.config.action_scale * self._reach)
+
+    def reference_qpos(self, ahead: int = 0) -> np.ndarray:
+        """(N, nq) the reference's coordinates ``ahead`` control steps after each environment's
+        current frame, as in its clip (not aligned to the environment's world)."""
+        return self.ref.qpos[self._rows(ahead)]
 
     def actions_for(self, targets: np.ndarray) -> np.ndarray:
         """The actions (N, nu) that ``targets`` gives these PD targets (inverse of ``targets``)."""

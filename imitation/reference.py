@@ -9,7 +9,6 @@ continues from where the previous one was).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -17,7 +16,6 @@ from mujoco import batch
 
 from motion import quaternion as quat
 from motion.characters import Character, CharacterMotion
-from motion.characters.character_motion import is_character_motion
 
 from .features import yaw_multiply, yaw_quat, yaw_rotate
 from .reward import local_rotations, relative_to_root
@@ -137,19 +135,11 @@ def aligned_state(ref: Reference, rows: np.ndarray, yaw: np.ndarray, offset: np.
     return qpos, qvel
 
 
-def load_motions(character: Character, clips: list[str | Path], control_hz: float) -> list[CharacterMotion]:
-    """Character motions from files: character-motion .npz as they are, anything else (BVH,
-    keyframes, clip .npz) retargeted at the control rate."""
-    import motion
+def load_motions(character: Character, clips: list, control_hz: float) -> list[CharacterMotion]:
+    """Character motions for the corpus: CharacterMotion objects as they are, files through
+    ``retarget.motion_from_file`` (character-motion .npz as they are, anything else retargeted at
+    the control rate)."""
     import retarget
 
-    out = []
-    for path in map(Path, clips):
-        if not path.is_file():
-            raise FileNotFoundError(f"{path}: no such clip")
-        if is_character_motion(path):
-            out.append(CharacterMotion.load(path))
-            continue
-        layout = character.layout.name if character.layout is not None else "humanoid"
-        out.append(retarget.retarget(motion.load(path, layout=layout), character.name, fps=control_hz))
-    return out
+    return [c if isinstance(c, CharacterMotion) else retarget.motion_from_file(c, character, fps=control_hz)
+            for c in clips]

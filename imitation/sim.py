@@ -81,7 +81,7 @@ class Simulation:
         """Seconds per control step."""
         return 1.0 / self.control_hz
 
-    def _run(self, call, ids: np.ndarray | None) -> StepErrors:
+    def _run(self, call) -> StepErrors:
         try:
             call()
         except batch.SimulationError as e:
@@ -93,7 +93,7 @@ class Simulation:
         """Apply PD targets ``ctrl`` (N, nu) rad and advance one control step. Simulations that
         MuJoCo raised in keep their previous state and are returned for the caller to reset."""
         self.ctrl[:] = ctrl
-        errors = self._run(lambda: self.batch.step(nstep=self.substeps, stage=mujoco.mjtStage.mjSTAGE_VEL), None)
+        errors = self._run(lambda: self.batch.step(nstep=self.substeps, stage=mujoco.mjtStage.mjSTAGE_VEL))
         self._clock[np.setdiff1d(np.arange(self.num_envs), errors.ids)] += self.substeps * self.model.opt.timestep
         reset = np.flatnonzero(np.abs(self.time - self._clock) > 0.5 * self.model.opt.timestep)
         reset = np.setdiff1d(reset, errors.ids)
@@ -119,7 +119,7 @@ class Simulation:
         self._clock[ids] = 1.0
         if not forward:
             return StepErrors(np.zeros(0, dtype=np.int64), [])
-        return self._run(lambda: self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_VEL), ids)
+        return self._run(lambda: self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_VEL))
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """Everything the next step depends on (qpos, qvel, the solver's warm start, clocks)."""

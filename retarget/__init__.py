@@ -75,6 +75,26 @@ def retarget_with_quality(clip: Clip, character: str | Character = "humanoid", j
     return motion, quality
 
 
+def motion_from_file(path: str | Path, character: Character, fps: float = 30.0) -> CharacterMotion:
+    """A motion of ``character`` from any motion file: a character-motion .npz as it is (checked
+    to fit the character), anything else (BVH, keyframes in the character's own layout, clip
+    .npz) retargeted at ``fps``."""
+    import motion
+    from motion.characters.character_motion import is_character_motion
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    if is_character_motion(path):
+        loaded = CharacterMotion.load(path)
+        loaded.check_for(character)
+        return loaded
+    motion.formats.format_of(path)  # an unknown extension fails before any work
+    # A keyframe file is in the character's own layout (a T-Rex clip has 72 numbers a frame).
+    clip = motion.load(path, layout=character.layout.name if character.layout is not None else "humanoid")
+    return retarget(clip, character, fps=fps)
+
+
 def without_reference_pose(clip: Clip, jump: float = 10.0) -> Clip:
     """The clip without a leading reference pose: a first frame that jumps ``jump`` times
     further than the clip's median frame-to-frame motion is a converter's T-pose (CMU's cgspeed
@@ -108,4 +128,4 @@ def drop_joints(motion: CharacterMotion, to: str | Character = "biped") -> Chara
     return CharacterMotion(target.name, qpos, qvel, motion.fps, motion.source, motion.loop)
 
 
-__all__ = ["retarget", "retarget_with_quality", "drop_joints", "Quality", "joint_maps"]
+__all__ = ["retarget", "retarget_with_quality", "drop_joints", "motion_from_file", "Quality", "joint_maps"]

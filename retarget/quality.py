@@ -5,6 +5,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from motion import quaternion as quat
 from motion.characters import Character, geom_z_extent
 
 CONTACT_HEIGHT = 0.02  # metres: a foot this close to the ground counts as in contact
@@ -79,5 +80,4 @@ def measure(character: Character, fk: dict[str, np.ndarray], fps: float, targets
 
 
 def _root_forward(q: np.ndarray) -> np.ndarray:
-    from motion import quaternion as quat
     return quat.rotate(q, np.array([1.0, 0.0, 0.0]))

@@ -57,16 +57,10 @@ def load_motion(path: Path, character: str | None, fps: float | None) -> tuple[C
 
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
-    if is_character_motion(path):
-        result = CharacterMotion.load(path)
-        target = characters.load(character or result.character)
-        result.check_for(target)
-        return target, result
+    name = character or (CharacterMotion.load(path).character if is_character_motion(path) else "humanoid")
     motion.formats.format_of(path)  # an unknown extension fails before the character is compiled
-    target = characters.load(character or "humanoid")
-    # A keyframe file is in the target character's own layout (a T-Rex clip has 72 numbers a frame).
-    clip = motion.load(path, layout=target.name if target.layout is not None else "humanoid")
-    return target, retarget.retarget(clip, target, fps=fps or RETARGET_FPS)
+    target = characters.load(name)
+    return target, retarget.motion_from_file(path, target, fps=fps or RETARGET_FPS)
 
 
 def run_render(args) -> int:
