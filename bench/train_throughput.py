@@ -33,7 +33,7 @@ from mujoco import batch  # noqa: E402
 
 import imitation.imitation_env as imitation_env  # noqa: E402
 import imitation.sim as sim_module  # noqa: E402
-from imitation.ppo import load_preset, train  # noqa: E402
+from imitation.ppo import preset_from_argument, train  # noqa: E402
 
 CORPUS = sorted((REPO_ROOT / "data_fixtures" / "humanoid").glob("*.json"))
 TARGET = 3000.0
@@ -86,7 +86,7 @@ def main() -> int:
     p.add_argument("--threads", type=positive_int, default=2, help="MuJoCo threads of the raw-physics run (default 2)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args()
-    cfg = load_preset(args.preset)
+    cfg = preset_from_argument(args.preset)
     total = args.warmup + args.iterations
     cfg = type(cfg)(**{**cfg.__dict__, "budget": total * cfg.batch_size, "checkpoint_every": 10 ** 12})
     physics = Timer(sim_module.Simulation, "step")

@@ -88,15 +88,27 @@ class PPOConfig:
         return self
 
 
-def load_preset(name_or_path: str | Path) -> PPOConfig:
-    """A preset by name (``imitation/presets/NAME.toml``) or a TOML file's path. Keys are
-    PPOConfig's fields; an unknown key is an error naming it (and the file)."""
-    path = Path(name_or_path)
-    if not path.suffix and not path.exists():
-        path = PRESETS / f"{name_or_path}.toml"
-        if not path.exists():
-            known = ", ".join(sorted(p.stem for p in PRESETS.glob("*.toml")))
-            raise ValueError(f"unknown preset {str(name_or_path)!r}; known: {known}, or a .toml file")
+def preset_names() -> list[str]:
+    """The bundled presets' names (``imitation/presets/NAME.toml``), sorted."""
+    return sorted(p.stem for p in PRESETS.glob("*.toml"))
+
+
+def load_preset(name: str) -> PPOConfig:
+    """A bundled preset by name. Never a path: the name is looked up among ``preset_names()``
+    before anything is opened, so a request field (the service's ``preset``) cannot reach the
+    filesystem. A TOML file of the user's is ``load_preset_file``'s."""
+    known = preset_names()
+    if not isinstance(name, str) or name not in known:
+        raise ValueError(f"unknown preset {name!r}; known: {', '.join(known)}")
+    return load_preset_file(PRESETS / f"{name}.toml")
+
+
+def load_preset_file(path: str | Path) -> PPOConfig:
+    """A preset from a TOML file (the CLI's ``--preset FILE.toml``). Keys are PPOConfig's
+    fields; an unknown key is an error naming it and the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such preset file")
     with open(path, "rb") as f:
         try:
             data = tomllib.load(f)
@@ -110,8 +122,17 @@ def load_preset(name_or_path: str | Path) -> PPOConfig:
             raise ValueError(f"{path}: policy_options must be a table")
     try:
         return PPOConfig(**data).validate()
-    except TypeError as e:
+    except (TypeError, ValueError) as e:
         raise ValueError(f"{path}: {e}") from None
+
+
+def preset_from_argument(value: str) -> PPOConfig:
+    """The CLI's ``--preset``: a bundled preset's name, or a path to a ``.toml`` file."""
+    if value in preset_names():
+        return load_preset(value)
+    if value.endswith(".toml"):
+        return load_preset_file(value)
+    raise ValueError(f"unknown preset {value!r}; known: {', '.join(preset_names())}, or a .toml file")
 
 
 # --- GAE(lambda) ---------------------------------------------------------------------------

@@ -12,7 +12,7 @@ import torch
 
 from conftest import REPO
 from imitation import policies
-from imitation.ppo import PPOConfig, RunningNorm, gae, load_preset, train
+from imitation.ppo import PPOConfig, RunningNorm, gae, load_preset, load_preset_file, preset_from_argument, train
 from imitation.primitive_set import export_primitives, load_primitives
 
 CLIPS = [REPO / "data_fixtures" / "humanoid" / "walk.json", REPO / "data_fixtures" / "humanoid" / "turn_left_fast.json"]
@@ -78,9 +78,23 @@ def test_presets_load_and_unknown_key_errors(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('policy = "mcp"\nlearning_rate = 1e-3\n')
     with pytest.raises(ValueError, match="learning_rate"):
-        load_preset(bad)
+        load_preset_file(bad)
+    with pytest.raises(ValueError, match="learning_rate"):
+        preset_from_argument(str(bad))
     with pytest.raises(ValueError, match="unknown preset"):
         load_preset("no_such_preset")
+
+
+@pytest.mark.parametrize("name", ["/etc/passwd", "../presets/fast", "fast.toml", "presets/fast", "", "fast/"])
+def test_load_preset_takes_names_never_paths(name, tmp_path):
+    """A preset name never reaches the filesystem: paths, even to a valid preset, are refused."""
+    with pytest.raises(ValueError, match="unknown preset"):
+        load_preset(name)
+    good = tmp_path / "mine.toml"
+    good.write_text('policy = "mcp"\n')
+    with pytest.raises(ValueError, match="unknown preset"):
+        load_preset(str(good))
+    assert preset_from_argument(str(good)).policy == "mcp"   # the CLI may read a file of the user's
 
 
 @pytest.fixture(scope="module")

@@ -55,6 +55,10 @@ BAD_JOBS = [
     ({"overrides": {"learning_rate": 1e-3}}, "overrides.learning_rate", "unknown or fixed setting"),
     ({"overrides": {"num_envs": 0}}, "overrides.num_envs", "num_envs"),
     ({"preset": "no_such_preset"}, "preset", "no_such_preset"),
+    # A preset is a name, never a path: no file is opened, so none leaks or is taken as a config.
+    ({"preset": "/etc/passwd"}, "preset", "unknown preset '/etc/passwd'; known: fast,"),
+    ({"preset": "../../imitation/presets/fast.toml"}, "preset", "unknown preset"),
+    ({"preset": "fast_transfer.toml"}, "preset", "unknown preset"),
     ({"colour": "red"}, "colour", "unknown field"),
 ]
 
@@ -66,6 +70,23 @@ def test_bad_jobs_are_422_naming_the_field(service, change, field, message):
     assert r.status_code == 422, r.text
     error = r.json()["error"]
     assert error["field"] == field and error["message"].startswith(f"{field}: ") and message in error["message"]
+    assert client.get("/v1/jobs").json()["items"] == []
+
+
+def test_a_preset_path_to_a_pipe_or_a_valid_toml_is_refused_without_opening_it(service, tmp_path):
+    """A named pipe blocked a threadpool thread for ever when the preset was opened as a path;
+    a TOML file anywhere on disk was taken as the job's config. Both are 422 at once now."""
+    import os
+    client, set_id, _ = service
+    pipe = tmp_path / "pipe.toml"
+    os.mkfifo(pipe)
+    toml = tmp_path / "mine.toml"
+    toml.write_text('policy = "mcp"\nclip = 0.3\n')
+    for preset in (str(pipe), str(tmp_path / "pipe"), str(toml)):
+        with concurrent.futures.ThreadPoolExecutor(1) as pool:
+            r = pool.submit(client.post, "/v1/jobs", json=job_body(set_id, preset=preset)).result(timeout=30)
+        assert r.status_code == 422 and r.json()["error"]["field"] == "preset", r.text
+        assert "clip" not in r.text and "policy" not in r.text
     assert client.get("/v1/jobs").json()["items"] == []
 
 

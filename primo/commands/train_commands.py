@@ -177,8 +177,8 @@ def run_eval(args) -> int:
 
 
 def run_pretrain(args) -> int:
-    from imitation.ppo import load_preset, train
-    config = load_preset(args.preset)
+    from imitation.ppo import preset_from_argument, train
+    config = preset_from_argument(args.preset)
     overrides = {k: v for k, v in (("budget", args.budget), ("seed", args.seed), ("num_envs", args.num_envs),
                                    ("steps_per_env", args.steps_per_env)) if v is not None}
     config = dataclasses.replace(config, **overrides).validate()
