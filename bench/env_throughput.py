@@ -47,8 +47,8 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from mujoco import batch  # noqa: E402
 
-import imitation.imitation_env as imitation_env  # noqa: E402
-from imitation.imitation_env import ImitationConfig, ImitationEnv  # noqa: E402
+import imitation.envs.imitation_env as imitation_env  # noqa: E402
+from imitation.envs.imitation_env import ImitationConfig, ImitationEnv  # noqa: E402
 
 CORPUS_DIR = REPO_ROOT / "data_fixtures" / "humanoid"
 TARGET_RATIO = 0.8

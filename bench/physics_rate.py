@@ -28,7 +28,7 @@ qualifies when it has no MuJoCo failures, its falls per episode exceed the refer
 most FALL_TOLERANCE and its mean r_pose, over all steps and over the first --early seconds of
 episodes, are each below the reference's by at most POSE_TOLERANCE;
 the lowest qualifying rate is the recommended default. The default in the code
-(imitation.imitation_env.DEFAULT_PHYSICS_HZ) is printed next to it.
+(imitation.envs.base.DEFAULT_PHYSICS_HZ) is printed next to it.
 
 Run from the repository root:  .venv/bin/python bench/physics_rate.py [--shared] [--seconds S] [--json]
 """
@@ -47,7 +47,7 @@ from machine import machine_info, positive_int  # noqa: E402  (bench/machine.py)
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from imitation.imitation_env import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ, ImitationConfig, ImitationEnv  # noqa: E402
+from imitation.envs.imitation_env import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ, ImitationConfig, ImitationEnv  # noqa: E402
 
 CORPUS_DIR = REPO_ROOT / "data_fixtures" / "humanoid"
 SHARED_DIR = REPO_ROOT.parent / "shared" / "motions" / "deepmimic"
@@ -211,7 +211,7 @@ def print_report(machine: dict, rows: list[dict], corpus: list[str], args) -> No
     else:
         print(f"recommended default physics rate: {best['physics_hz']:g} Hz "
               f"(cost {best['wall_seconds'] / ref['wall_seconds']:.2f}x of {ref['physics_hz']:g} Hz)")
-    print(f"current default (imitation.imitation_env.DEFAULT_PHYSICS_HZ): {DEFAULT_PHYSICS_HZ:g} Hz")
+    print(f"current default (imitation.envs.base.DEFAULT_PHYSICS_HZ): {DEFAULT_PHYSICS_HZ:g} Hz")
 
 
 def rate_arg(text: str) -> float:

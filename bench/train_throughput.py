@@ -1,6 +1,6 @@
 """Benchmark: end-to-end PPO training samples per second on the humanoid, MCP with k = 8.
 
-Runs ``imitation.ppo.train`` (the paper's ``mcp_humanoid`` preset, batch 4096, one epoch of
+Runs ``imitation.learning.pretrain.pretrain`` (the paper's ``mcp_humanoid`` preset, batch 4096, one epoch of
 minibatches of 256, unless --preset says otherwise; ``--preset fast`` runs our 4-epoch preset,
 whose update costs four times as much) on the bundled
 humanoid corpus for a few iterations and splits each iteration's wall time into physics
@@ -31,9 +31,10 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from mujoco import batch  # noqa: E402
 
-import imitation.imitation_env as imitation_env  # noqa: E402
-import imitation.sim as sim_module  # noqa: E402
-from imitation.ppo import preset_from_argument, train  # noqa: E402
+import imitation.envs.imitation_env as imitation_env  # noqa: E402
+import imitation.envs.sim as sim_module  # noqa: E402
+from imitation.learning.config import preset_from_argument
+from imitation.learning.pretrain import pretrain  # noqa: E402
 
 CORPUS = sorted((REPO_ROOT / "data_fixtures" / "humanoid").glob("*.json"))
 TARGET = 3000.0
@@ -94,7 +95,7 @@ def main() -> int:
     try:
         with tempfile.TemporaryDirectory() as out:
             start = time.perf_counter()
-            train("humanoid", CORPUS, cfg, out, progress=False)
+            pretrain("humanoid", CORPUS, cfg, out, progress=False)
             wall = time.perf_counter() - start
             rows = list(csv.DictReader(open(Path(out) / "metrics.csv")))
     finally:

@@ -17,7 +17,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from imitation.ppo import read_metrics  # noqa: E402
+from imitation.learning.runlog import read_metrics  # noqa: E402
 from primo.commands.train_commands import parse_samples  # noqa: E402
 from primo.files import atomic_write_bytes  # noqa: E402
 

@@ -78,7 +78,7 @@ def main() -> int:
         except subprocess.TimeoutExpired:
             server.kill()
 
-    from imitation.transfer import evaluate_gating
+    from imitation.learning.transfer import evaluate_gating
     report = evaluate_gating(result, episodes=16, num_envs=16, seed=args.seed, random_baseline=True)
     for name, r in (("gating network", report), ("random actions", report["random"])):
         print(f"{name:<15} reward/step {r['mean_reward_per_step']:.3f}  episode length {r['mean_episode_length']:.1f} "

@@ -80,7 +80,7 @@ def remove_folder(folder: Path | None) -> None:
 
 def create_app(settings: Settings) -> FastAPI:
     """The service over ``settings.data_dir``."""
-    from imitation import transfer as trainer
+    from imitation.learning import transfer_request as trainer
     store = JobStore(settings.db_path)
     pool = WorkerPool(settings, store) if settings.workers > 0 else None
 
@@ -144,7 +144,7 @@ def create_app(settings: Settings) -> FastAPI:
     @v1.get("/tasks", response_model=TaskList, tags=["tasks"])
     def list_tasks() -> TaskList:
         """The transfer tasks a job can train."""
-        from imitation import tasks
+        from imitation.envs import tasks
         return TaskList(items=[TaskInfo(name=n, characters=list(tasks.get(n).characters),
                                         description=tasks.get(n).description) for n in tasks.names(transfer=True)])
 
@@ -301,7 +301,7 @@ def create_app(settings: Settings) -> FastAPI:
     @v1.get("/jobs/{job_id}/learning-curve", response_model=LearningCurve, responses=ERRORS, tags=["results"])
     def learning_curve(job_id: str) -> LearningCurve:
         """The job's metrics, one row per PPO iteration (empty before its first)."""
-        from imitation.ppo import read_metrics
+        from imitation.learning.runlog import read_metrics
         row = job_row(job_id)
         path = download_path(settings.jobs_dir, row, "metrics.csv")
         rows = read_metrics(path) if path else []

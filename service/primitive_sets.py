@@ -3,7 +3,7 @@ names, and uploaded ones.
 
 An upload is one archive (zip, or tar, optionally gzip-compressed) holding ``manifest.json`` and
 ``primitives.safetensors`` (and optionally ``pretrain_gating.safetensors``), at its top or in one
-folder. It is checked by ``load_primitives`` exactly as training will read it, then stored under
+folder. It is checked by ``check_primitives`` as training will read it, then stored under
 ``DATA/primitive_sets/ID/`` with a content-derived id (``CHARACTER-HASH``): uploading the same set
 twice gives the same id.
 """
@@ -21,8 +21,8 @@ import zipfile
 from collections.abc import Callable
 from pathlib import Path, PurePosixPath
 
-from imitation.primitive_set import MANIFEST, PRETRAIN_GATING, WEIGHTS, bundled_sets, load_primitives
-from motion import characters
+from imitation.envs import tasks
+from imitation.learning.primitive_set import MANIFEST, PRETRAIN_GATING, WEIGHTS, bundled_sets, check_primitives
 from primo.files import atomic_write_bytes
 
 from .store import JobStore
@@ -47,7 +47,7 @@ def register_bundled(store: JobStore) -> list[str]:
     ids = []
     for name, folder in bundled_sets().items():
         try:
-            _, manifest = load_primitives(folder)
+            _, manifest = check_primitives(folder)
         except ValueError as e:
             log.warning("bundled primitive set %s skipped: %s", name, e)
             continue
@@ -107,13 +107,13 @@ def store_upload(store: JobStore, root: Path, body: bytes) -> tuple[sqlite3.Row,
         for name, data in files.items():
             atomic_write_bytes(incoming / name, data)
         try:
-            _, manifest = load_primitives(incoming)
+            _, manifest = check_primitives(incoming)
         except ValueError as e:
             # The checks name our temporary folder; the uploader knows the file by its name only.
             raise UploadError(str(e).replace(f"{incoming}/", "").replace(str(incoming), "archive")) from None
-        if manifest["character"] not in characters.NAMES:  # it becomes part of a folder name
+        if manifest["character"] not in tasks.characters():  # it becomes part of a folder name
             raise UploadError(f"manifest.json: unknown character {manifest['character']!r}; known: "
-                              f"{', '.join(characters.NAMES)}", "manifest.character")
+                              f"{', '.join(tasks.characters())}", "manifest.character")
         set_id = f"{manifest['character']}-{digest.hexdigest()[:12]}"
         final = root / set_id
         for _ in range(2):

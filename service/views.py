@@ -9,17 +9,19 @@ import json
 from datetime import datetime, timezone
 from pathlib import Path
 
+from imitation.learning import run_folder as run
+
 from .models import Event, Job, JobErrorInfo, PrimitiveSet, PrimitiveSetSummary
 
 # name -> (path in the job's folder, media type, only once the job succeeded)
 DOWNLOADS: dict[str, tuple[str, str, bool]] = {
-    "gating.safetensors": ("gating/gating.safetensors", "application/octet-stream", True),
-    "manifest.json": ("gating/manifest.json", "application/json", True),
+    run.GATING_WEIGHTS: (f"{run.GATING}/{run.GATING_WEIGHTS}", "application/octet-stream", True),
+    run.GATING_MANIFEST: (f"{run.GATING}/{run.GATING_MANIFEST}", "application/json", True),
     # only in mode gating+primitives: the fine-tuned primitives
-    "primitives.safetensors": ("gating/primitives.safetensors", "application/octet-stream", True),
-    "checkpoint.safetensors": ("checkpoint.safetensors", "application/octet-stream", False),
-    "metrics.csv": ("metrics.csv", "text/csv", False),
-    "learning_curve.png": ("learning_curve.png", "image/png", False),
+    run.GATING_PRIMITIVES: (f"{run.GATING}/{run.GATING_PRIMITIVES}", "application/octet-stream", True),
+    run.CHECKPOINT: (run.CHECKPOINT, "application/octet-stream", False),
+    run.METRICS: (run.METRICS, "text/csv", False),
+    run.LEARNING_CURVE: (run.LEARNING_CURVE, "image/png", False),
 }
 
 

@@ -24,7 +24,7 @@ import time
 import traceback
 from pathlib import Path
 
-from imitation.ppo import CHECKPOINT
+from imitation.learning.run_folder import RunFolder
 
 from .config import Settings
 from .store import JobStore
@@ -123,7 +123,7 @@ def worker_main(db_path: str, jobs_dir: str, parent_pid: int, stop, threads: int
     threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True).start()
     import torch
 
-    from imitation import transfer as trainer
+    from imitation.learning import transfer as trainer
     torch.set_num_threads(threads)
     store = JobStore(db_path)
     owner = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(4)}"
@@ -191,7 +191,7 @@ def run_job(store: JobStore, trainer, job, owner: str, jobs_dir: Path, stop) -> 
             result = trainer.train_transfer(
                 request["task"], primitive_set["path"], out, mode=request["mode"], budget=request["budget"],
                 seed=request["seed"], preset=request["preset"], overrides=request["overrides"] or None,
-                resume=(out / CHECKPOINT).exists(), progress=False, on_iteration=on_iteration)
+                resume=RunFolder(out).checkpoint.exists(), progress=False, on_iteration=on_iteration)
     except trainer.FieldError as e:
         error = ("invalid_request", f"{e.field}: {e.message}")
     except (ValueError, FloatingPointError, OSError) as e:

@@ -26,5 +26,5 @@ def needs_shared(path: Path = MOTIONS):
 @pytest.fixture(scope="session")
 def humanoid_set() -> Path:
     """The bundled humanoid primitive set's folder."""
-    from imitation.primitive_set import bundled_sets
+    from imitation.learning.primitive_set import bundled_sets
     return bundled_sets()["humanoid"]

@@ -6,10 +6,10 @@ import hashlib
 import pytest
 
 from conftest import REPO
-from imitation import tasks
-from imitation.evaluate import evaluate, load_primitive_set, random_actor, track_clips
-from imitation.imitation_env import ImitationEnv
-from imitation.primitive_set import bundled_sets, load_primitives, resolve
+from imitation.envs import tasks
+from imitation.learning.evaluate import evaluate, load_primitive_set, random_actor, track_clips
+from imitation.envs.imitation_env import ImitationEnv
+from imitation.learning.primitive_set import bundled_sets, load_primitives, resolve
 
 SIZES = {"humanoid": (196, 28), "biped": (105, 17)}
 

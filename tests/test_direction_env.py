@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 import imitation  # noqa: F401  (registers the environments)
-from imitation import DirectionConfig, DirectionEnv, DirectionVecEnv
-from imitation.features import yaw_quat
+import imitation.envs.base
+from imitation import DirectionConfig, DirectionEnv, TaskVecEnv
+from imitation.envs.features import yaw_quat
 
 QUIET = DirectionConfig(reset_noise=0.0)
 
@@ -38,8 +39,8 @@ def test_spaces_and_shapes():
         assert info[k].shape == (3,) and np.isfinite(info[k]).all()
     assert info["errors"] == {}
     cfg = env.config
-    assert cfg.control_hz == imitation.imitation_env.DEFAULT_CONTROL_HZ
-    assert cfg.physics_hz == imitation.imitation_env.DEFAULT_PHYSICS_HZ
+    assert cfg.control_hz == imitation.envs.base.DEFAULT_CONTROL_HZ
+    assert cfg.physics_hz == imitation.envs.base.DEFAULT_PHYSICS_HZ
     assert cfg.theta_range == (0.0, 1.5 * math.pi)
 
 
@@ -182,7 +183,7 @@ def test_gymnasium_make_vec():
             assert "forward" in info
     finally:
         env.close()
-    custom = DirectionVecEnv(num_envs=2, seed=0, theta_range=(1.5 * math.pi, 2 * math.pi))
+    custom = TaskVecEnv("direction", num_envs=2, seed=0, theta_range=(1.5 * math.pi, 2 * math.pi))
     assert custom.env.config.theta_range == (1.5 * math.pi, 2 * math.pi)
     with pytest.raises(TypeError):
-        DirectionVecEnv(num_envs=2, not_an_option=1)
+        TaskVecEnv("direction", num_envs=2, not_an_option=1)

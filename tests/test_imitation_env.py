@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import imitation
+import imitation.envs.base
 import motion
 from conftest import REPO
 from imitation import ImitationConfig, ImitationEnv
@@ -153,8 +154,8 @@ def test_nan_action_and_blow_up_stay_in_their_simulation(env):
 
 def test_gymnasium_make_vec():
     env = gymnasium.make_vec("primo/Imitation-v0", num_envs=3, character="humanoid", clips=CORPUS[:2], seed=0)
-    assert isinstance(env, imitation.ImitationVecEnv) and env.num_envs == 3
-    assert env.control_hz == 30 and env.physics_hz == imitation.imitation_env.DEFAULT_PHYSICS_HZ
+    assert isinstance(env, imitation.TaskVecEnv) and env.env.__class__ is ImitationEnv and env.num_envs == 3
+    assert env.control_hz == 30 and env.physics_hz == imitation.envs.base.DEFAULT_PHYSICS_HZ
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     env.action_space.seed(0)
@@ -197,7 +198,7 @@ def test_reset_to_starts_each_env_at_its_clip_and_frame():
 
 
 def test_track_clips_reports_each_clip_from_its_start():
-    from imitation.evaluate import random_actor, track_clips
+    from imitation.learning.evaluate import random_actor, track_clips
     clips = sorted(glob.glob(str(REPO / "data_fixtures" / "humanoid" / "*.json")))[:2]
     env = ImitationEnv("humanoid", clips, num_envs=2, seed=0)
     report = track_clips(env, random_actor(env.action_size, 0))

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import torch
 
-from imitation.policies import ActionDistribution, build, compose
+from imitation.learning.policies import ActionDistribution, build, compose
 
 torch.manual_seed(0)
 

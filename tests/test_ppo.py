@@ -11,9 +11,12 @@ import pytest
 import torch
 
 from conftest import REPO
-from imitation import policies
-from imitation.ppo import PPOConfig, RunningNorm, gae, load_preset, load_preset_file, preset_from_argument, train
-from imitation.primitive_set import export_primitives, load_primitives
+from imitation.learning import policies
+from imitation.learning.advantages import gae
+from imitation.learning.config import PPOConfig, load_preset, load_preset_file, preset_from_argument
+from imitation.learning.normalizers import RunningNorm
+from imitation.learning.pretrain import pretrain
+from imitation.learning.primitive_set import export_primitives, load_primitives
 
 CLIPS = [REPO / "data_fixtures" / "humanoid" / "walk.json", REPO / "data_fixtures" / "humanoid" / "turn_left_fast.json"]
 TINY = PPOConfig(num_envs=4, steps_per_env=16, minibatch=32, epochs=2, budget=128, checkpoint_every=64)
@@ -100,7 +103,7 @@ def test_load_preset_takes_names_never_paths(name, tmp_path):
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    result = train("humanoid", CLIPS, TINY, out, progress=False)
+    result = pretrain("humanoid", CLIPS, TINY, out, progress=False)
     return out, result
 
 
@@ -119,14 +122,14 @@ def test_train_writes_metrics_curve_checkpoint_and_primitives(tiny_run):
     assert [len(c["sha256"]) for c in manifest["clips"]] == [64, 64] and manifest["budget"] == 128
     assert result["samples"] == 128
     with pytest.raises(ValueError, match="--resume"):  # a run folder is not overwritten by accident
-        train("humanoid", CLIPS, TINY, out, progress=False)
+        pretrain("humanoid", CLIPS, TINY, out, progress=False)
 
 
 def test_resume_is_exact(tiny_run, tmp_path):
     from safetensors.torch import load_file
     out, _ = tiny_run
-    train("humanoid", CLIPS, dataclasses.replace(TINY, budget=64), tmp_path, progress=False)
-    train("humanoid", CLIPS, TINY, tmp_path, resume=True, progress=False)
+    pretrain("humanoid", CLIPS, dataclasses.replace(TINY, budget=64), tmp_path, progress=False)
+    pretrain("humanoid", CLIPS, TINY, tmp_path, resume=True, progress=False)
     straight, resumed = load_file(out / "checkpoint.safetensors"), load_file(tmp_path / "checkpoint.safetensors")
     assert straight.keys() == resumed.keys()
     differ = [k for k in straight if not torch.equal(straight[k], resumed[k])]
@@ -184,7 +187,7 @@ def test_cli_pretrain_tiny_budget_and_bad_preset(tmp_path):
 
 def test_ctrl_c_checkpoints_the_last_iteration_and_resume_is_exact(tiny_run, tmp_path, monkeypatch):
     from safetensors.torch import load_file
-    from imitation.imitation_env import ImitationEnv
+    from imitation.envs.imitation_env import ImitationEnv
     out, _ = tiny_run
     step, calls = ImitationEnv.step, []
 
@@ -196,9 +199,9 @@ def test_ctrl_c_checkpoints_the_last_iteration_and_resume_is_exact(tiny_run, tmp
 
     monkeypatch.setattr(ImitationEnv, "step", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        train("humanoid", CLIPS, dataclasses.replace(TINY, checkpoint_every=10 ** 6), tmp_path, progress=False)
+        pretrain("humanoid", CLIPS, dataclasses.replace(TINY, checkpoint_every=10 ** 6), tmp_path, progress=False)
     monkeypatch.setattr(ImitationEnv, "step", step)
-    train("humanoid", CLIPS, TINY, tmp_path, resume=True, progress=False)
+    pretrain("humanoid", CLIPS, TINY, tmp_path, resume=True, progress=False)
     straight, resumed = load_file(out / "checkpoint.safetensors"), load_file(tmp_path / "checkpoint.safetensors")
     assert [k for k in straight if not torch.equal(straight[k], resumed[k])] == []
 
@@ -207,7 +210,7 @@ def test_divergence_stops_training_with_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setattr(policies.ActionDistribution, "log_prob",
                         lambda self, action: torch.full(action.shape[:1], float("nan")))
     with pytest.raises(FloatingPointError, match="diverged at iteration 1"):
-        train("humanoid", CLIPS, TINY, tmp_path / "run", progress=False)
+        pretrain("humanoid", CLIPS, TINY, tmp_path / "run", progress=False)
 
 
 def test_primitive_log_std_is_bounded():
@@ -247,7 +250,7 @@ def test_eval_of_a_primitive_set_equals_eval_of_its_run(tiny_run):
 
 
 def test_a_set_without_pretraining_gating_cannot_be_evaluated(tmp_path):
-    from imitation.evaluate import load_primitive_set
+    from imitation.learning.evaluate import load_primitive_set
     policy = policies.build("mcp", 196, 392, 28, k=2)
     info = {"character": "humanoid", "state_size": 196, "goal_size": 392, "action_size": 28, "clips": [], "budget": 1}
     export_primitives(policy, RunningNorm(196), info, tmp_path)
@@ -279,7 +282,7 @@ def test_tensorboard_logs_every_iteration(tiny_run):
 
 
 def test_tensorboard_keeps_a_task_s_diagnostics_apart(tmp_path):
-    from imitation.ppo import TensorBoard
+    from imitation.learning.runlog import TensorBoard
     board = TensorBoard(tmp_path, [])
     board.add({"iteration": 1, "samples": 64, "reward": 2.0, "r_forward": 1.0, "normalized_reward": 0.7,
                "approx_kl": 0.01, "samples_per_s": 5.0})
@@ -290,17 +293,17 @@ def test_tensorboard_keeps_a_task_s_diagnostics_apart(tmp_path):
 
 def test_the_ant_pretrains_on_the_direction_task_and_resumes_exactly(tmp_path):
     from safetensors.torch import load_file
-    result = train("ant", [], TINY, tmp_path / "straight", progress=False)
+    result = pretrain("ant", [], TINY, tmp_path / "straight", progress=False)
     manifest = json.loads((tmp_path / "straight" / "primitives" / "manifest.json").read_text())
     assert (manifest["character"], manifest["task"], manifest["goal_size"], manifest["action_size"]) == ("ant", "direction", 2, 8)
     rows = list(csv.DictReader(open(tmp_path / "straight" / "metrics.csv")))
     assert "r_forward" in rows[0] and "r_pose" not in rows[0] and result["samples"] == 128
-    train("ant", [], dataclasses.replace(TINY, budget=64), tmp_path / "resumed", progress=False)
-    train("ant", [], TINY, tmp_path / "resumed", resume=True, progress=False)
+    pretrain("ant", [], dataclasses.replace(TINY, budget=64), tmp_path / "resumed", progress=False)
+    pretrain("ant", [], TINY, tmp_path / "resumed", resume=True, progress=False)
     a, b = (load_file(tmp_path / d / "checkpoint.safetensors") for d in ("straight", "resumed"))
     assert [k for k in a if not torch.equal(a[k], b[k])] == []
     with pytest.raises(ValueError, match="takes no clips"):
-        train("ant", CLIPS, TINY, tmp_path / "with_clips", progress=False)
+        pretrain("ant", CLIPS, TINY, tmp_path / "with_clips", progress=False)
     r = primo("eval", "--primitives", tmp_path / "straight" / "primitives", "--episodes", "2", "--num-envs", "2", "--json")
     assert r.returncode == 0, r.stderr
     assert set(json.loads(r.stdout)["policy"]["terms"]) >= {"forward", "healthy", "ctrl_cost", "contact_cost"}
@@ -310,25 +313,25 @@ def test_the_ant_pretrains_on_the_direction_task_and_resumes_exactly(tmp_path):
 def test_target_kl_ends_the_update_after_an_epoch(tmp_path):
     fast = dataclasses.replace(TINY, optimizer="adam", policy_lr=3e-4)
     per_epoch = len(range(0, fast.batch_size, fast.minibatch))
-    train("ant", [], fast, tmp_path / "plain", progress=False)
+    pretrain("ant", [], fast, tmp_path / "plain", progress=False)
     assert [int(r["minibatches"]) for r in csv.DictReader(open(tmp_path / "plain" / "metrics.csv"))] == \
         [per_epoch * fast.epochs] * 2
     # After one epoch of Adam steps the policy is surely more than 1e-9 (approximate KL) away.
-    train("ant", [], dataclasses.replace(fast, target_kl=1e-9), tmp_path / "stop", progress=False)
+    pretrain("ant", [], dataclasses.replace(fast, target_kl=1e-9), tmp_path / "stop", progress=False)
     assert [int(r["minibatches"]) for r in csv.DictReader(open(tmp_path / "stop" / "metrics.csv"))] == [per_epoch] * 2
 
 
 def test_resuming_a_run_whose_metrics_have_other_columns(tmp_path):
     """A run resumed by another version of primo: its rows so far have columns the new ones lack."""
     out = tmp_path / "run"
-    train("ant", [], dataclasses.replace(TINY, budget=64), out, progress=False)
+    pretrain("ant", [], dataclasses.replace(TINY, budget=64), out, progress=False)
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     for row in rows:
         row["r_old_term"] = row.pop("r_forward")
     with open(out / "metrics.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader(), w.writerows(rows)
-    train("ant", [], TINY, out, resume=True, progress=False)
+    pretrain("ant", [], TINY, out, resume=True, progress=False)
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert [int(r["samples"]) for r in rows] == [64, 128]
     assert rows[0]["r_old_term"] and not rows[1]["r_old_term"] and rows[1]["r_forward"] and not rows[0]["r_forward"]

@@ -37,7 +37,7 @@ def alive(pid: int) -> bool:
 
 
 def test_heading_job_from_submission_to_evaluated_artifact(tmp_path, humanoid_set):
-    from imitation.transfer import evaluate_gating
+    from imitation.learning.transfer import evaluate_gating
     key = "e2e-key"
     server = Server(tmp_path / "data", env={"PRIMO_API_KEY": key}).start()
     try:
@@ -49,7 +49,7 @@ def test_heading_job_from_submission_to_evaluated_artifact(tmp_path, humanoid_se
             uploaded = json.loads(r.stdout)
             assert uploaded["id"].startswith("humanoid-") and not uploaded["bundled"]
             assert client.upload_primitive_set(humanoid_set)["id"] == uploaded["id"]  # by content: the same id
-            from imitation.primitive_set import bundled_sets
+            from imitation.learning.primitive_set import bundled_sets
             assert {s["id"] for s in client.primitive_sets()} == set(bundled_sets()) | {uploaded["id"]}
             set_id = "humanoid"  # bundled: registered at start
             r = primo("jobs", "submit", "--url", server.url, "--task", "heading", "--primitive-set", set_id,

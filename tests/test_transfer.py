@@ -8,8 +8,9 @@ import torch
 from safetensors.torch import load_file
 
 from conftest import REPO
-from imitation.ppo import PPOConfig, train
-from imitation.transfer import FieldError, evaluate_gating, load_gating, train_transfer, validate_request
+from imitation.learning.config import PPOConfig
+from imitation.learning.pretrain import pretrain
+from imitation.learning.transfer import FieldError, evaluate_gating, load_gating, train_transfer, validate_request
 
 CLIPS = [REPO / "data_fixtures" / "humanoid" / "walk.json"]
 TINY = {"num_envs": 4, "steps_per_env": 16, "minibatch": 32, "epochs": 2, "checkpoint_every": 64}
@@ -19,7 +20,7 @@ TINY = {"num_envs": 4, "steps_per_env": 16, "minibatch": 32, "epochs": 2, "check
 def primitive_set(tmp_path_factory):
     out = tmp_path_factory.mktemp("pretrain")
     config = PPOConfig(num_envs=4, steps_per_env=16, minibatch=32, budget=64, policy_options={"k": 4})
-    train("humanoid", CLIPS, config, out, progress=False)
+    pretrain("humanoid", CLIPS, config, out, progress=False)
     return out / "primitives"
 
 
@@ -123,7 +124,7 @@ def test_stop_then_resume_equals_a_straight_run(primitive_set, gating_run, tmp_p
 
 
 def test_transfer_config_overrides_apply(primitive_set):
-    from imitation.transfer import transfer_config
+    from imitation.learning.transfer_request import transfer_config
     cfg = transfer_config("transfer", {"num_envs": 8, "policy_lr": 1e-4, "epochs": 2.0}, 1000, 7, 4)
     assert (cfg.num_envs, cfg.policy_lr, cfg.epochs, cfg.gamma, cfg.seed, cfg.budget) == (8, 1e-4, 2, 0.99, 7, 1000)
     assert cfg.policy_options == {"k": 4} and dataclasses.is_dataclass(cfg)
@@ -132,7 +133,7 @@ def test_transfer_config_overrides_apply(primitive_set):
 def test_holdout_reports_its_reward_in_the_unit_range(tmp_path):
     """The Ant trains on Ant-v3's reward; jobs and evaluations report the normalised figure."""
     pre = tmp_path / "ant"
-    train("ant", [], PPOConfig(num_envs=4, steps_per_env=16, minibatch=32, budget=64, policy_options={"k": 4}),
+    pretrain("ant", [], PPOConfig(num_envs=4, steps_per_env=16, minibatch=32, budget=64, policy_options={"k": 4}),
           pre, progress=False)
     rows = []
     result = train_transfer("holdout", pre / "primitives", tmp_path / "holdout", budget=64, overrides=TINY,

@@ -10,15 +10,17 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import imitation  # noqa: F401  (registers the environments)
-from imitation import tasks
-from imitation.carry_env import CarryConfig, CarryEnv
-from imitation.direction_env import HOLDOUT, DirectionConfig, DirectionEnv
-from imitation.dribble_env import DribbleConfig, DribbleEnv
-from imitation.features import heading, yaw_quat
+from conftest import REPO
+from imitation.envs import tasks
+from imitation.envs.carry_env import CarryConfig, CarryEnv
+from imitation.envs.delivery_env import delivery_terms
+from imitation.envs.direction_env import HOLDOUT, DirectionConfig, DirectionEnv
+from imitation.envs.dribble_env import DribbleConfig, DribbleEnv
+from imitation.envs.features import heading, yaw_quat
+from imitation.envs.heading_env import HeadingConfig, HeadingEnv, heading_reward
+from imitation.envs.imitation_env import ImitationEnv
+from imitation.envs.transfer_env import TransferEnv
 from motion import quaternion as quat
-from imitation.heading_env import HeadingConfig, HeadingEnv, heading_reward
-from imitation.imitation_env import ImitationEnv
-from imitation.transfer_env import TransferEnv, delivery_terms
 
 
 def zeros(env) -> np.ndarray:
@@ -43,8 +45,9 @@ def run(env, actions: np.ndarray) -> np.ndarray:
 # --- the registry ------------------------------------------------------------------------------
 
 def test_registry_names_makes_and_refuses():
-    assert tasks.names() == ["carry", "direction", "dribble", "heading", "holdout"]
-    assert tasks.names(transfer=False) == ["direction"]
+    assert tasks.names() == ["carry", "direction", "dribble", "heading", "holdout", "imitation"]
+    assert tasks.names(transfer=False) == ["direction", "imitation"]
+    assert [tasks.pretraining_task(c) for c in ("humanoid", "biped", "trex", "ant")] == ["imitation"] * 3 + ["direction"]
     assert tasks.names(transfer=True) == ["carry", "dribble", "heading", "holdout"]
     assert tasks.get("heading").characters == ("humanoid", "biped")
     env = tasks.make("heading", "humanoid", 2, seed=0)
@@ -65,12 +68,22 @@ def test_registry_names_makes_and_refuses():
     assert isinstance(tasks.make("dribble", "humanoid", 2, seed=0), DribbleEnv)
     with pytest.raises(ValueError, match="'dribble' is defined for humanoid, not the ant"):
         tasks.make("dribble", "ant", 2)
+    # Imitation is a task like the others: it needs clips, the others take none.
+    clip = REPO / "data_fixtures" / "humanoid" / "turn_left_slow.json"
+    imitation = tasks.make("imitation", "humanoid", 2, seed=0, clips=[clip])
+    assert isinstance(imitation, ImitationEnv) and imitation.ref.num_clips == 1
+    with pytest.raises(ValueError, match="'imitation' .*needs reference clips"):
+        tasks.make("imitation", "humanoid", 2)
+    with pytest.raises(ValueError, match="'heading' takes no clips"):
+        tasks.make("heading", "humanoid", 2, clips=[clip])
+    with pytest.raises(ValueError, match="unknown physics backend 'warp'; known: native"):
+        tasks.make("heading", "humanoid", 2, backend="warp")
 
 
 def test_the_state_is_the_imitation_tasks():
     """The frozen primitives read the imitation task's state and act through its PD targets."""
     from conftest import REPO
-    imit = ImitationEnv("humanoid", [REPO / "data_fixtures" / "humanoid" / "walk.json"], num_envs=2, seed=0)
+    imit = ImitationEnv("humanoid", [REPO / "data_fixtures" / "humanoid" / "turn_left_slow.json"], num_envs=2, seed=0)
     head = HeadingEnv("humanoid", num_envs=2, seed=0)
     assert head.state_size == imit.state_size and head.action_size == imit.action_size
     a = np.random.default_rng(0).uniform(-1, 1, (2, head.action_size))

@@ -43,9 +43,8 @@ import numpy as np
 
 from motion import quaternion as quat
 
+from .delivery_env import DeliveryConfig, DeliveryEnv
 from .features import heading, heading_frame, yaw_quat, yaw_rotate
-from .tasks import Task, register_task
-from .transfer_env import TransferConfig, TransferEnv, delivery_terms
 
 BOX = "carry_box"
 TABLES = ("carry_source", "carry_target")
@@ -56,17 +55,15 @@ POST_HALF_SIZE = 0.05  # m
 
 
 @dataclass(frozen=True)
-class CarryConfig(TransferConfig):
-    """``TransferConfig``'s fields (episode_seconds 30 s), and: box_half_size (m), box_mass
+class CarryConfig(DeliveryConfig):
+    """``DeliveryConfig``'s fields (episode_seconds 30 s), and: box_half_size (m), box_mass
     (kg); table_height (m, the top's surface), table_half_size (m, half the top's side);
     source_distance, target_distance: ranges (m) of the character-to-source and
     source-to-target distances; holder: the body that picks the box up, when it comes within
     touch_distance (m) of the box (surface to surface); place_tolerance (m):
     how far above the target's surface the box's lowest point may be and count as placed;
-    target_speed (m/s) and near (m) of ``delivery_terms``; weights of (r_cv, r_cp, r_bv, r_bp);
-    scales: their exponents' constants (m^-2 or (m/s)^-2)."""
+    weights of (r_cv, r_cp, r_bv, r_bp) 0.1, 0.2, 0.3, 0.4."""
 
-    episode_seconds: float = 30.0
     box_half_size: float = 0.15
     box_mass: float = 5.0
     table_height: float = 0.95
@@ -76,35 +73,31 @@ class CarryConfig(TransferConfig):
     holder: str = "chest"
     touch_distance: float = 0.02
     place_tolerance: float = 0.15
-    target_speed: float = 1.0
-    near: float = 0.5
     weights: tuple[float, float, float, float] = (0.1, 0.2, 0.3, 0.4)
-    scales: tuple[float, float, float, float] = (1.5, 0.5, 1.0, 0.5)
 
 
-class CarryEnv(TransferEnv):
-    """``TransferEnv`` with a box to carry between two tables (humanoid)."""
+class CarryEnv(DeliveryEnv):
+    """``DeliveryEnv`` with a box to carry between two tables (humanoid)."""
 
+    Config = CarryConfig
     goal_size = 27
     diagnostics = ("held",)  # 1 while the weld holds the box
-    _snapshot_fields = TransferEnv._snapshot_fields + ("_weld",)
+    _snapshot_fields = DeliveryEnv._snapshot_fields + ("_weld",)
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
-                 config: CarryConfig | None = None):
-        super().__init__(character, num_envs, seed, config or CarryConfig())
+                 config: CarryConfig | None = None, *, backend: str = "native"):
+        super().__init__(character, num_envs, seed, config, backend=backend)
         model = self.model
-        self._box = self.character.body_id(BOX)
+        self._box = self._object = self.character.body_id(BOX)
         self._box_geom = int(model.body_geomadr[self._box])
         self._holder = self.character.body_id(self.config.holder)
         self._box_qpos = int(model.jnt_qposadr[model.body_jntadr[self._box]])
         self._source, self._target = (int(model.body_mocapid[self.character.body_id(t)]) for t in TABLES)
         self._touch = int(model.sensor_adr[model.sensor(TOUCH).id])
         self._weld_id = int(model.equality(CARRY_WELD).id)
-        b = self.sim.batch
-        self._mocap_pos, self._mocap_quat = b.bind("mocap_pos"), b.bind("mocap_quat")
-        self._active = b.bind("eq_active")
-        self._weld = b.expand("eq_data")
-        self._box_before = np.zeros((num_envs, 2))
+        self._mocap_pos, self._mocap_quat = self.sim.data("mocap_pos"), self.sim.data("mocap_quat")
+        self._active = self.sim.data("eq_active")
+        self._weld = self.sim.model_field("eq_data")
 
     def _scene(self, spec: mujoco.MjSpec) -> None:
         cfg = self.config
@@ -189,15 +182,11 @@ class CarryEnv(TransferEnv):
         p, v, q = heading_frame(root, yaw, positions, np.stack([lin[:, b], ang[:, b]], axis=1), rotations)
         return np.concatenate([p[:, 0], q[:, 0], p[:, 1], q[:, 1], p[:, 2], q[:, 2], v[:, 0], v[:, 1]], axis=1)
 
-    def _before_step(self) -> None:
-        self._box_before[:] = self.sim.xpos[:, self._box, :2]
+    def _delivery_target(self) -> np.ndarray:
+        return self.table_points(1)
 
     def _reward_terms(self, com_velocity: np.ndarray) -> dict[str, np.ndarray]:
-        cfg = self.config
-        box = self.sim.xpos[:, self._box]
-        terms = delivery_terms(self.com(), com_velocity, box, (box[:, :2] - self._box_before) / self.sim.dt,
-                               self.table_points(1), cfg.target_speed, cfg.near, cfg.scales)
-        terms["reward"] = sum(w * terms[k] for w, k in zip(cfg.weights, ("r_cv", "r_cp", "r_bv", "r_bp")))
+        terms = super()._reward_terms(com_velocity)
         terms["held"] = self.held().astype(np.float64)
         return terms
 
@@ -218,10 +207,3 @@ class CarryEnv(TransferEnv):
             self._active[take, self._weld_id] = 1.0
         self._active[held & placed, self._weld_id] = 0.0
 
-
-def _make(character: str, num_envs: int, seed: int | None) -> CarryEnv:
-    return CarryEnv(character, num_envs, seed)
-
-
-register_task(Task("carry", ("humanoid",), _make, transfer=True,
-                   description="carry a 5 kg box from a source table to a target table"))

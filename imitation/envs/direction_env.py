@@ -46,10 +46,8 @@ import numpy as np
 from motion import quaternion as quat
 from motion.characters import geom_z_extent
 
+from .base import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ, BatchEnv
 from .features import heading, state_features
-from .imitation_env import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ
-from .sim import Simulation
-from .tasks import SnapshotEnv, Task, register_task
 
 IMU_SITE = "direction_imu"
 
@@ -93,8 +91,8 @@ def add_imu(spec: mujoco.MjSpec) -> None:
                     objtype=mujoco.mjtObj.mjOBJ_SITE, objname=IMU_SITE)
 
 
-class DirectionEnv(SnapshotEnv):
-    """The batch interface of ``ImitationEnv`` for the direction task: numpy arrays (N, ...).
+class DirectionEnv(BatchEnv):
+    """The batch interface (``base.BatchEnv``) for the direction task: numpy arrays (N, ...).
 
     Attributes: ``num_envs``, ``state_size``, ``goal_size`` (2), ``action_size`` (8), ``sim``,
     ``rng`` (everything random comes from it), ``theta`` (N,) each environment's direction,
@@ -102,24 +100,26 @@ class DirectionEnv(SnapshotEnv):
     terms of the reward (trainers and evaluations report them apart).
     """
 
+    Config = DirectionConfig
     diagnostics: tuple[str, ...] = ("normalized_reward",)
     _snapshot_fields = ("theta", "steps")
 
-    def __init__(self, num_envs: int = 16, seed: int | None = None, config: DirectionConfig | None = None):
+    def __init__(self, num_envs: int = 16, seed: int | None = None, config: DirectionConfig | None = None, *,
+                 character: str = "ant", backend: str = "native"):
+        if character != "ant":
+            raise ValueError(f"the direction task is defined for the ant, not the {character}")
         self.config = cfg = config or DirectionConfig()
         lo, hi = cfg.theta_range
         if not lo <= hi:
             raise ValueError(f"theta_range must be (low, high) with low <= high, got {cfg.theta_range}")
         if cfg.neutral_pose not in ("middle", "stand"):
             raise ValueError(f"neutral_pose must be 'middle' or 'stand', got {cfg.neutral_pose!r}")
-        self.sim = Simulation("ant", num_envs, cfg.physics_hz, cfg.control_hz, cfg.nthread, edit=add_imu)
-        ch = self.character = self.sim.character
-        model = self.model = ch.model
-        self.num_envs = num_envs
+        self._init_physics("ant", num_envs, seed, cfg.physics_hz, cfg.control_hz, cfg.nthread, backend, edit=add_imu)
+        ch = self.character
+        model = self.model
         self.state_size = ch.state_size
         self.goal_size = 2
         self.action_size = model.nu
-        self.rng = np.random.default_rng(seed)
         self._torso = ch.body_id("torso")
         root_joint = model.body_jntadr[self._torso]
         self._free_qpos = int(model.jnt_qposadr[root_joint])
@@ -133,9 +133,8 @@ class DirectionEnv(SnapshotEnv):
         self._start_qpos = stand
         self._start_qpos[self._hinge_qpos] = self._default_target
         self._max_steps = int(round(cfg.episode_seconds * cfg.control_hz))
-        b = self.sim.batch
-        self.cfrc_ext = b.bind("cfrc_ext")
-        self._geom_xpos, self._geom_xmat = b.bind("geom_xpos"), b.bind("geom_xmat")
+        self.cfrc_ext = self.sim.data("cfrc_ext")
+        self._geom_xpos, self._geom_xmat = self.sim.data("geom_xpos"), self.sim.data("geom_xmat")
         N = num_envs
         self.theta = np.zeros(N)
         self.steps = np.zeros(N, dtype=np.int64)
@@ -159,29 +158,24 @@ class DirectionEnv(SnapshotEnv):
         self.steps[ids] = 0
         qpos, qvel = self._start_states(len(ids))
         # The height noise is a drop: the lowest geom starts 0 .. reset_noise / 2 above the ground.
-        self._set_state(ids, qpos, qvel)
+        self._set_start_state(ids, qpos, qvel)
         lowest = geom_z_extent(self.model, geom_xpos=self._geom_xpos[ids], geom_xmat=self._geom_xmat[ids])[0].min(axis=1)
         clearance = np.abs(qpos[:, self._free_qpos + 2] - self._start_qpos[self._free_qpos + 2]) / 2
         qpos[:, self._free_qpos + 2] += clearance - lowest
-        self._set_state(ids, qpos, qvel)
-
-    def _set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        errors = self.sim.set_state(ids, qpos, qvel)
-        if len(errors.ids):
-            raise RuntimeError(f"simulation {int(errors.ids[0])} cannot start: {errors.messages[0]}")
+        self._set_start_state(ids, qpos, qvel)
 
     # --- observations -----------------------------------------------------------------------
 
-    def observe(self) -> tuple[np.ndarray, np.ndarray]:
-        """(state (N, S), goal (N, 2)) of the simulations' current states (after ``step``,
-        ``reset``, or a ``sim.set_state`` of one's own)."""
-        lin, ang = self.sim.body_velocities()
-        xpos, xquat = self.sim.xpos[:, 1:], self.sim.xquat[:, 1:]
+    def observe(self, ids=slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """(state (k, S), goal (k, 2)) of simulations ``ids`` (all by default) in their current
+        states (after ``step``, ``reset``, or a ``sim.set_state`` of one's own)."""
+        lin, ang = self.sim.body_velocities(ids)
+        xpos, xquat = self.sim.xpos[ids, 1:], self.sim.xquat[ids, 1:]
         state = state_features(xpos, xquat, lin[:, 1:], ang[:, 1:])
-        relative = self.theta - heading(self.sim.xquat[:, self._torso])
+        relative = self.theta[ids] - heading(self.sim.xquat[ids, self._torso])
         return state, np.stack([np.cos(relative), np.sin(relative)], axis=1)
 
-    # --- the API (snapshot, restore and reset: SnapshotEnv's) --------------------------------
+    # --- the API (snapshot, restore and reset: BatchEnv's) -----------------------------------
 
     def targets(self, actions: np.ndarray) -> np.ndarray:
         """PD targets (N, nu) rad for actions (N, nu): the neutral pose plus the action times
@@ -202,22 +196,16 @@ class DirectionEnv(SnapshotEnv):
         ``done`` for finished environments, ``normalized_reward`` (N,) in [0, 1] and
         ``errors`` (per simulation messages: MuJoCo failures, non-finite actions and states)."""
         cfg = self.config
-        actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.action_size)
-        bad_action = ~np.isfinite(actions).all(axis=1)
-        errors: dict[int, str] = {int(i): "non-finite action" for i in np.flatnonzero(bad_action)}
-        actions = np.clip(np.where(bad_action[:, None], 0.0, actions), -1.0, 1.0)
+        actions, errors = self._checked_actions(actions)
+        actions = np.clip(actions, -1.0, 1.0)
         com_before = self.sim.subtree_com[:, self._torso, :2].copy()
-        failed = self.sim.step(self.targets(actions))
-        errors.update({int(i): f"MuJoCo: {m}" for i, m in zip(failed.ids, failed.messages)})
+        self._step_physics(self.targets(actions), errors)
         self.steps += 1
 
         velocity = (self.sim.subtree_com[:, self._torso, :2] - com_before) / self.sim.dt
         forward = velocity[:, 0] * np.cos(self.theta) + velocity[:, 1] * np.sin(self.theta)
         healthy = self.healthy()
-        unstable = ~(np.isfinite(self.sim.qpos).all(axis=1) & np.isfinite(self.sim.qvel).all(axis=1))
-        errors.update({int(i): "non-finite state" for i in np.flatnonzero(unstable) if int(i) not in errors})
-        failed_now = np.zeros(self.num_envs, dtype=bool)
-        failed_now[list(errors)] = True
+        failed_now = self._failures(errors)
         lo, hi = cfg.contact_force_clip
         terms = {
             "forward": forward,
@@ -230,20 +218,10 @@ class DirectionEnv(SnapshotEnv):
                   - cfg.ctrl_weight * terms["ctrl_cost"] - cfg.contact_weight * terms["contact_cost"])
         terminated = ~healthy | failed_now
         truncated = ~terminated & (self.steps >= self._max_steps)
-        state, goal = self.observe()
-        done = np.flatnonzero(terminated | truncated)
         info: dict = dict(terms)
         best = cfg.forward_weight * cfg.normal_speed + cfg.healthy_weight
         info["normalized_reward"] = np.clip(reward / best, 0.0, 1.0)
         info["errors"] = errors
-        if len(done):
-            info["final_state"], info["final_goal"], info["done"] = state[done], goal[done], done
-            self._reset_envs(done)
-            state, goal = self.observe()
+        state, goal = self._autoreset(*self.observe(), terminated, truncated, info)
         return state, goal, reward, terminated, truncated, info
 
-
-register_task(Task("direction", ("ant",), lambda character, num_envs, seed: DirectionEnv(num_envs, seed),
-                   transfer=False, description="the Ant runs in a direction drawn from [0, 3 pi / 2] (pre-training)"))
-register_task(Task("holdout", ("ant",), lambda character, num_envs, seed: DirectionEnv(num_envs, seed, HOLDOUT),
-                   transfer=True, description="the Ant runs in a held-out direction, from [3 pi / 2, 2 pi]"))

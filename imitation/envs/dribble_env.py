@@ -28,46 +28,40 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from .delivery_env import DeliveryConfig, DeliveryEnv
 from .features import heading_frame
-from .tasks import Task, register_task
-from .transfer_env import TransferConfig, TransferEnv, delivery_terms
 
 BALL = "dribble_ball"
 
 
 @dataclass(frozen=True)
-class DribbleConfig(TransferConfig):
-    """``TransferConfig``'s fields (episode_seconds 30 s), and: ball_radius (m), ball_mass
+class DribbleConfig(DeliveryConfig):
+    """``DeliveryConfig``'s fields (episode_seconds 30 s), and: ball_radius (m), ball_mass
     (kg), rolling_friction (m, MuJoCo's rolling coefficient); ball_distance, target_distance:
-    ranges (m) of the character-to-ball and ball-to-target distances; target_speed (m/s) and
-    near (m) of ``delivery_terms``; weights of (r_cv, r_cp, r_bv, r_bp); scales: their
-    exponents' constants (m^-2 or (m/s)^-2)."""
+    ranges (m) of the character-to-ball and ball-to-target distances; weights of (r_cv, r_cp,
+    r_bv, r_bp) 0.1, 0.1, 0.3, 0.5."""
 
-    episode_seconds: float = 30.0
     ball_radius: float = 0.11
     ball_mass: float = 0.45
     rolling_friction: float = 0.01
     ball_distance: tuple[float, float] = (0.5, 10.0)
     target_distance: tuple[float, float] = (0.0, 10.0)
-    target_speed: float = 1.0
-    near: float = 0.5
     weights: tuple[float, float, float, float] = (0.1, 0.1, 0.3, 0.5)
-    scales: tuple[float, float, float, float] = (1.5, 0.5, 1.0, 0.5)
 
 
-class DribbleEnv(TransferEnv):
-    """``TransferEnv`` with a ball to dribble to ``target`` (N, 2) (humanoid)."""
+class DribbleEnv(DeliveryEnv):
+    """``DeliveryEnv`` with a ball to dribble to ``target`` (N, 2) (humanoid)."""
 
+    Config = DribbleConfig
     goal_size = 16
-    _snapshot_fields = TransferEnv._snapshot_fields + ("target",)
+    _snapshot_fields = DeliveryEnv._snapshot_fields + ("target",)
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
-                 config: DribbleConfig | None = None):
+                 config: DribbleConfig | None = None, *, backend: str = "native"):
         self.target = np.zeros((num_envs, 2))
-        super().__init__(character, num_envs, seed, config or DribbleConfig())
-        self._ball = self.character.body_id(BALL)
+        super().__init__(character, num_envs, seed, config, backend=backend)
+        self._ball = self._object = self.character.body_id(BALL)
         self._ball_qpos = int(self.model.jnt_qposadr[self.model.body_jntadr[self._ball]])
-        self._ball_before = np.zeros((num_envs, 2))
 
     def _scene(self, spec: mujoco.MjSpec) -> None:
         cfg = self.config
@@ -96,21 +90,6 @@ class DribbleEnv(TransferEnv):
                                 self.sim.xquat[ids, b][:, None])
         return np.concatenate([p[:, 0], p[:, 1], q[:, 0], v[:, 0], v[:, 1]], axis=1)
 
-    def _before_step(self) -> None:
-        self._ball_before[:] = self.sim.xpos[:, self._ball, :2]
+    def _delivery_target(self) -> np.ndarray:
+        return self.target
 
-    def _reward_terms(self, com_velocity: np.ndarray) -> dict[str, np.ndarray]:
-        cfg = self.config
-        ball = self.sim.xpos[:, self._ball]
-        terms = delivery_terms(self.com(), com_velocity, ball, (ball[:, :2] - self._ball_before) / self.sim.dt,
-                               self.target, cfg.target_speed, cfg.near, cfg.scales)
-        terms["reward"] = sum(w * terms[k] for w, k in zip(cfg.weights, ("r_cv", "r_cp", "r_bv", "r_bp")))
-        return terms
-
-
-def _make(character: str, num_envs: int, seed: int | None) -> DribbleEnv:
-    return DribbleEnv(character, num_envs, seed)
-
-
-register_task(Task("dribble", ("humanoid",), _make, transfer=True,
-                   description="dribble a soccer ball to a target on the ground"))

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .tasks import Task, register_task
 from .transfer_env import TransferConfig, TransferEnv
 
 
@@ -46,14 +45,15 @@ def heading_reward(speed_along: np.ndarray, target_speed: float, speed_weight: f
 class HeadingEnv(TransferEnv):
     """``TransferEnv`` with a turning target heading: ``theta`` (N,) rad, world frame."""
 
+    Config = HeadingConfig
     goal_size = 2
     diagnostics = ("speed_along",)  # m/s of the centre of mass along the target heading
     _snapshot_fields = TransferEnv._snapshot_fields + ("theta",)
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
-                 config: HeadingConfig | None = None):
+                 config: HeadingConfig | None = None, *, backend: str = "native"):
         self.theta = np.zeros(num_envs)
-        super().__init__(character, num_envs, seed, config or HeadingConfig())
+        super().__init__(character, num_envs, seed, config, backend=backend)
 
     def _reset_task(self, ids, qpos, qvel) -> None:
         self.theta[ids] = self.rng.uniform(0.0, 2.0 * math.pi, size=len(ids))
@@ -71,10 +71,3 @@ class HeadingEnv(TransferEnv):
         m = self.config.max_turn
         self.theta += self.rng.uniform(-m, m, size=self.num_envs)
 
-
-def _make(character: str, num_envs: int, seed: int | None) -> HeadingEnv:
-    return HeadingEnv(character, num_envs, seed)
-
-
-register_task(Task("heading", ("humanoid", "biped"), _make, transfer=True,
-                   description="run at 1 m/s in a target heading that turns by up to 0.15 rad a step"))

@@ -18,23 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
+from .base import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ, BatchEnv
 from .features import body_features, heading, placed_features
 from .pd_targets import PDTargets
 from .reference import aligned, aligned_root, aligned_state, build_reference, load_motions
 from .reward import RewardConfig, imitation_reward
-from .sim import Simulation
 
-#: The lowest of 240, 480 and 600 Hz at which PD replay of the reference tracks as well as at
-#: 600 Hz (bench/physics_rate.py, bundled corpus plus DeepMimic's clips, 128 envs x 30 s each):
-#:   Hz   falls/episode  mean r_pose  r_pose over the first 0.5 s  cost
-#:   240  0.553          0.484        0.684                         0.58x
-#:   480  0.548          0.479        0.686                         0.86x
-#:   600  0.554          0.478        0.690                         1.00x
-#: (open-loop replay falls for want of balance feedback at every rate alike). Below it, 120 Hz
-#: already tracks worse (first-0.5 s r_pose -0.021) and 90 Hz goes unstable.
-DEFAULT_PHYSICS_HZ = 240.0
-DEFAULT_CONTROL_HZ = 30.0
 
 
 @dataclass(frozen=True)
@@ -55,26 +44,28 @@ class ImitationConfig:
     nthread: int = 0
 
 
-class ImitationEnv:
-    """The batch interface: numpy arrays of shape (N, ...), no copies of the simulation state
-    beyond what the features need. ``torch.from_numpy`` on them shares memory.
+class ImitationEnv(BatchEnv):
+    """The batch interface (``base.BatchEnv``): numpy arrays of shape (N, ...), no copies of the
+    simulation state beyond what the features need. ``torch.from_numpy`` on them shares memory.
 
     character: "humanoid", "biped" or "trex"; clips: files (BVH, keyframes, clip or
-    character-motion .npz) or CharacterMotion objects; seed: everything random comes from it.
+    character-motion .npz) or CharacterMotion objects; seed: everything random comes from it;
+    backend: the physics (``physics.BACKENDS``).
     """
 
+    Config = ImitationConfig
+    _snapshot_fields = ("clip", "frame", "steps", "yaw", "offset", "_fresh", "_ahead_rows")
+
     def __init__(self, character: str, clips: list, num_envs: int = 16, seed: int | None = None,
-                 config: ImitationConfig | None = None):
+                 config: ImitationConfig | None = None, *, backend: str = "native"):
         self.config = cfg = config or ImitationConfig()
-        self.sim = Simulation(character, num_envs, cfg.physics_hz, cfg.control_hz, cfg.nthread)
-        ch = self.character = self.sim.character
+        self._init_physics(character, num_envs, seed, cfg.physics_hz, cfg.control_hz, cfg.nthread, backend)
+        ch = self.character
         model = ch.model
         self.ref = build_reference(ch, load_motions(ch, list(clips), cfg.control_hz), cfg.control_hz)
-        self.num_envs = num_envs
         self.state_size = ch.state_size
         self.goal_size = 2 * ch.state_size
         self.action_size = model.nu
-        self.rng = np.random.default_rng(seed)
         # Bodies (world excluded) in model order: parents for local rotations, end effectors, feet.
         self._parents = model.body_parentid[1:] - 1
         self._end_effectors = np.array([ch.body_id(n) - 1 for n in ch.end_effectors])
@@ -212,35 +203,22 @@ class ImitationEnv:
         local[:, 0] = root
         return {"local": local, "ends": self.ref.ends[rows], "com": com, "qvel": self.ref.qvel[rows]}
 
-    # --- checkpoints ------------------------------------------------------------------------
+    # --- checkpoints (``BatchEnv``'s, and the cached reference frame) -----------------------
 
-    _BOOKKEEPING = ("clip", "frame", "steps", "yaw", "offset", "_fresh", "_ahead_rows")
+    def _snapshot_extra(self) -> dict[str, np.ndarray]:
+        return {f"ahead.{k}": np.array(v) for k, v in self._ahead.items()}
 
-    def snapshot(self) -> tuple[dict[str, np.ndarray], dict]:
-        """The environments' full state as arrays (simulations, reference bookkeeping, cached
-        reference frame) and JSON (the RNG), so that a restored env steps exactly as this one."""
-        arrays = {f"sim.{k}": v for k, v in self.sim.snapshot().items()}
-        arrays.update({k: np.array(getattr(self, k)) for k in self._BOOKKEEPING})
-        arrays.update({f"ahead.{k}": np.array(v) for k, v in self._ahead.items()})
-        return arrays, {"rng": self.rng.bit_generator.state}
-
-    def restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
-        """Return to a ``snapshot``."""
-        self.sim.restore({k[4:]: v for k, v in arrays.items() if k.startswith("sim.")})
-        for k in self._BOOKKEEPING:
-            getattr(self, k)[...] = arrays[k]
+    def _restore_extra(self, arrays: dict[str, np.ndarray]) -> None:
         self._ahead = {k[6:]: v.copy() for k, v in arrays.items() if k.startswith("ahead.")}
         if set(self._ahead) != {"root", "com"}:  # a snapshot of an older cache: recompute it
             self._ahead_rows[:] = -1
-        self.rng.bit_generator.state = meta["rng"]
 
     # --- the API ----------------------------------------------------------------------------
 
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Reset every environment; returns (state (N, S), goal (N, 2S))."""
-        if seed is not None:
-            self.rng = np.random.default_rng(seed)
-        self._reset_envs(np.arange(self.num_envs))
+    def observe(self, ids=slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """(state (N, S), goal (N, 2S)) of every environment now (``reset`` returns it)."""
+        if not (isinstance(ids, slice) and ids == slice(None)):
+            raise ValueError("ImitationEnv observes all its environments at once")
         return self._features(self._bodies(), self._rows(), self.yaw, self.offset)
 
     def reset_to(self, clips, frames) -> tuple[np.ndarray, np.ndarray]:
@@ -257,7 +235,7 @@ class ImitationEnv:
             raise ValueError(f"frame {int(frames[bad])} of clip {self.ref.names[clips[bad]]!r}: starts must lie in "
                              f"0 .. {int(last[bad])}")
         self._reset_envs(np.arange(self.num_envs), (clips, frames))
-        return self._features(self._bodies(), self._rows(), self.yaw, self.offset)
+        return self.observe()
 
     def targets(self, actions: np.ndarray) -> np.ndarray:
         """PD targets (N, nu) rad for actions (N, nu): the default pose plus the action times
@@ -278,15 +256,9 @@ class ImitationEnv:
         terminated (N,), truncated (N,), info) with info holding each reward term (N,),
         ``final_state``/``final_goal``/``done`` for finished environments and ``errors`` (per
         simulation messages: MuJoCo failures, non-finite actions)."""
-        actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.action_size)
-        bad_action = ~np.isfinite(actions).all(axis=1)
-        errors: dict[int, str] = {}
-        if bad_action.any():
-            errors = {int(i): "non-finite action" for i in np.flatnonzero(bad_action)}
-            actions = np.where(bad_action[:, None], 0.0, actions)
-        failed = self.sim.step(self.targets(actions))
+        actions, errors = self._checked_actions(actions)
+        self._step_physics(self.targets(actions), errors)
         self._fresh[:] = False
-        errors.update({int(i): f"MuJoCo: {m}" for i, m in zip(failed.ids, failed.messages)})
         self._advance_reference()
         return self._finish(errors)
 
@@ -311,14 +283,8 @@ class ImitationEnv:
         reference = self._reference_now(rows)
         terms = imitation_reward(self.config.reward, bodies, reference, self._parents, self._end_effectors,
                                  self._vel_dofs)
-        unstable = ~np.isfinite(self.sim.qpos.sum(axis=1) + self.sim.qvel.sum(axis=1))
-        if unstable.any():
-            errors.update({int(i): "non-finite state" for i in np.flatnonzero(unstable) if int(i) not in errors})
-        terminated = self.sim.ground_contact()
-        failed_now = np.zeros(self.num_envs, dtype=bool)
-        if errors:
-            failed_now[list(errors)] = True
-            terminated |= failed_now
+        failed_now = self._failures(errors)
+        terminated = self.sim.ground_contact() | failed_now
         # The last frame with a goal (two frames ahead) ends the episode.
         truncated = ~terminated & ((self.frame + 3 >= self.ref.length[self.clip]) | (self.steps >= self._max_steps))
         reward = np.where(failed_now, 0.0, terms.pop("reward"))
@@ -328,8 +294,8 @@ class ImitationEnv:
         if len(done) == 0:
             state, goal = self._features(bodies, rows, self.yaw, self.offset)
             return state, goal, reward, terminated, truncated, info
-        # Finished environments: their last observation and their first after the reset come out
-        # of one feature pass, the pre-reset bodies stacked after everyone's post-reset ones.
+        # ``BatchEnv._autoreset``, in one pass: finished environments' last observation and their
+        # first after the reset come out of one feature pass, the pre-reset bodies stacked after everyone's post-reset ones.
         final = {k: v[done] for k, v in bodies.items()}
         final_rows, final_yaw, final_offset = rows[done], self.yaw[done], self.offset[done]
         self._reset_envs(done)

@@ -19,7 +19,7 @@ from motion.characters import Character, CharacterMotion
 
 from .features import yaw_multiply, yaw_quat, yaw_rotate
 from .reward import local_rotations, relative_to_root
-from .sim import spatial_to_body_velocity
+from .physics import spatial_to_body_velocity
 
 MIN_FRAMES = 4  # three control steps: a start, a step, and the step's two-frame goal
 

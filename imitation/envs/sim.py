@@ -1,4 +1,5 @@
-"""N simulations of one character on ``mujoco.batch.Batch``, stepped one control step a call.
+"""The native physics backend (``backend="native"``): N simulations of one character on
+``mujoco.batch.Batch``, stepped one control step a call; it implements ``physics.PhysicsBackend``.
 
 PD control runs inside MuJoCo: the characters' position actuators turn targets into torques at
 every substep, so a control step is one ``Batch.step(nstep=substeps)`` on the C++ thread pool.
@@ -7,7 +8,6 @@ added here to the character's spec, so termination comes from contacts, not heig
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable
 
 import mujoco
@@ -17,15 +17,9 @@ from mujoco import batch
 from motion import characters
 from motion.characters import Character
 
+from .physics import StepErrors, spatial_to_body_velocity
+
 FLOOR = "floor"
-
-
-@dataclass
-class StepErrors:
-    """Simulations MuJoCo raised in during a call: ids (k,), and each one's message."""
-
-    ids: np.ndarray
-    messages: list[str]
 
 
 class Simulation:
@@ -91,7 +85,7 @@ class Simulation:
         except batch.SimulationError as e:
             failed = np.asarray(e.ids, dtype=np.int64)
             return StepErrors(failed, [self.batch.error(int(i)) for i in failed])
-        return StepErrors(np.zeros(0, dtype=np.int64), [])
+        return StepErrors.none()
 
     def step(self, ctrl: np.ndarray) -> StepErrors:
         """Apply PD targets ``ctrl`` (N, nu) rad and advance one control step. Simulations that
@@ -111,7 +105,7 @@ class Simulation:
         until the next ``step``, which computes everything from the state: for a caller that
         knows the kinematics already). Their controls are whatever the next ``step`` sets."""
         if len(ids) == 0:
-            return StepErrors(np.zeros(0, dtype=np.int64), [])
+            return StepErrors.none()
         # The state rows are written directly (Batch.reset costs ~0.5 ms a call right after a step):
         # positions, velocities, the solver's warm start; nothing else in them is ever changed.
         self.qpos[ids] = qpos
@@ -122,7 +116,7 @@ class Simulation:
         self.time[ids] = 1.0
         self._clock[ids] = 1.0
         if not forward:
-            return StepErrors(np.zeros(0, dtype=np.int64), [])
+            return StepErrors.none()
         return self._run(lambda: self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_VEL))
 
     def snapshot(self) -> dict[str, np.ndarray]:
@@ -157,17 +151,12 @@ class Simulation:
             return np.zeros(self.num_envs, dtype=bool)
         return (self.sensordata[:, self._ground_adr] > 0).any(axis=1)
 
+    def data(self, name: str) -> np.ndarray:
+        """The live (N, ...) array of ``mjData`` field ``name`` of every simulation."""
+        return self.batch.bind(name)
 
-def spatial_to_body_velocity(cvel: np.ndarray, xpos: np.ndarray, subtree_com: np.ndarray,
-                             root_of_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(..., nbody, 3) linear velocity at each body origin and angular velocity, world frame,
-    from ``cvel`` (..., nbody, 6) taken at ``subtree_com`` of each body's tree root."""
-    ang = np.array(cvel[..., :3])  # a copy: bound batch fields are read-only views
-    r = xpos - subtree_com[..., root_of_body, :]
-    lin = np.array(cvel[..., 3:])
-    # lin + ang x r, written out (np.cross costs more than the arithmetic on small arrays)
-    wx, wy, wz = ang[..., 0], ang[..., 1], ang[..., 2]
-    lin[..., 0] += wy * r[..., 2] - wz * r[..., 1]
-    lin[..., 1] += wz * r[..., 0] - wx * r[..., 2]
-    lin[..., 2] += wx * r[..., 1] - wy * r[..., 0]
-    return lin, ang
+    def model_field(self, name: str) -> np.ndarray:
+        """A per-simulation (N, ...) copy of ``mjModel`` field ``name``, written back through
+        ``Batch.expand`` (each simulation's own, e.g. a weld's ``eq_data``)."""
+        return self.batch.expand(name)
+

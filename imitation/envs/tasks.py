@@ -1,68 +1,71 @@
-"""The tasks a policy can be trained on, by name: what the trainer, the CLI and the job service
-look up.
+"""The task registry: every task a policy can be trained on, by name. The trainer (pre-training and
+transfer), evaluation, the CLI, the job service and the Gymnasium registration all look tasks
+up here.
 
-A task's batch env has the interface of ``ImitationEnv``: attributes ``num_envs``,
-``state_size``, ``goal_size``, ``action_size``, ``sim``, ``rng``; ``reset(seed) -> (state (N, S),
-goal (N, G))``; ``step(actions (N, A)) -> (state, goal, reward (N,), terminated (N,),
-truncated (N,), info)`` with finished environments reset inside the step (their last
-observations in ``info["final_state"]``/``info["final_goal"]``, their ids in ``info["done"]``)
-and each reward term (N,) in ``info`` (``diagnostics``: the names of info arrays that are not
-reward terms); ``snapshot() -> (arrays, json)`` and ``restore(arrays, json)`` for exact resume.
-Rewards of the transfer tasks lie in [0, 1] per step. ``SnapshotEnv`` gives the task envs their
-snapshots and ``reset``.
+A task is an entry of ``TASKS``: its name, the characters it is defined for, its batch env
+("module:Class", a ``base.BatchEnv``), whether it is a transfer task (a goal of its own over
+frozen primitives) or a pre-training one, whether it takes reference clips, a one-line
+description and its Gymnasium id. Entries name their env by string, so this module (and the
+service's API process, which lists tasks) imports neither MuJoCo nor torch; ``make`` imports
+the env's module. Adding a task is its env's module plus one ``register_task`` line below.
+
+Every env class takes the keywords ``character``, ``num_envs``, ``seed``, ``config`` (its
+dataclass, ``Config``; None: the task's default) and ``backend`` (the physics,
+``physics.BACKENDS``), and ``clips`` where the task takes them.
 """
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
-from typing import Callable
 
-import numpy as np
+
+def load(reference: str):
+    """The object a "module:name" reference names (importing the module)."""
+    module, _, name = reference.partition(":")
+    return getattr(importlib.import_module(module), name)
 
 
 @dataclass(frozen=True)
 class Task:
-    """name; characters it is defined for; make(character, num_envs, seed) -> batch env;
-    transfer: whether it is a transfer task (a goal of its own over frozen primitives);
-    description: one line for --help and the service's listing."""
+    """name; characters it is defined for; env: "module:Class" of its batch env; transfer:
+    whether it is a transfer task; description: one line for --help and the service's listing;
+    gym_id: its Gymnasium id; config: "module:NAME" of its default config where that is not
+    ``env.Config()``; clips: whether it imitates reference clips (then required)."""
 
     name: str
     characters: tuple[str, ...]
-    make: Callable
+    env: str
     transfer: bool
     description: str
+    gym_id: str
+    config: str | None = None
+    clips: bool = False
+
+    def env_class(self) -> type:
+        return load(self.env)
+
+    def default_config(self):
+        return load(self.config) if self.config else self.env_class().Config()
+
+    def make(self, character: str, num_envs: int, seed: int | None = None, *, clips=None, config=None,
+             backend: str = "native"):
+        """A batch env of this task for ``character``; a character it is not defined for, clips
+        it does not take or missing clips it needs are ValueErrors saying so."""
+        if character not in self.characters:
+            raise ValueError(f"task {self.name!r} is defined for {', '.join(self.characters)}, not the {character}")
+        kwargs = {}
+        if self.clips:
+            if not clips:
+                raise ValueError(f"task {self.name!r} (the {character}'s) needs reference clips (--clips)")
+            kwargs["clips"] = list(clips)
+        elif clips:
+            raise ValueError(f"task {self.name!r} takes no clips (the {character} has no motion data to imitate)")
+        return self.env_class()(character=character, num_envs=num_envs, seed=seed,
+                                config=config if config is not None else self.default_config(),
+                                backend=backend, **kwargs)
 
 
 TASKS: dict[str, Task] = {}
-
-
-class SnapshotEnv:
-    """A batch env whose whole state is its simulations ``sim``, the arrays named in
-    ``_snapshot_fields`` and its ``rng``: ``snapshot``/``restore`` and ``reset`` over
-    ``_reset_envs(ids)`` and ``observe()``."""
-
-    _snapshot_fields: tuple[str, ...] = ("steps",)
-
-    def snapshot(self) -> tuple[dict[str, np.ndarray], dict]:
-        """The environments' full state as arrays (simulations and scenes, task state) and JSON
-        (the RNG), so that a restored env steps exactly as this one."""
-        arrays = {f"sim.{k}": v for k, v in self.sim.snapshot().items()}
-        arrays.update({k: np.array(getattr(self, k)) for k in self._snapshot_fields})
-        return arrays, {"rng": self.rng.bit_generator.state}
-
-    def restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
-        """Return to a ``snapshot``."""
-        # Task state first: some of it (an attachment's pose) is model data the kinematics use.
-        for k in self._snapshot_fields:
-            getattr(self, k)[...] = arrays[k]
-        self.sim.restore({k[4:]: v for k, v in arrays.items() if k.startswith("sim.")})
-        self.rng.bit_generator.state = meta["rng"]
-
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Reset every environment; returns (state (N, S), goal (N, G))."""
-        if seed is not None:
-            self.rng = np.random.default_rng(seed)
-        self._reset_envs(np.arange(self.num_envs))
-        return self.observe()
 
 
 def register_task(task: Task) -> Task:
@@ -72,7 +75,6 @@ def register_task(task: Task) -> Task:
 
 def get(name: str) -> Task:
     """The task called ``name``; an unknown name is a ValueError listing the known ones."""
-    _load_builtin()
     if name not in TASKS:
         raise ValueError(f"unknown task {name!r}; known: {', '.join(sorted(TASKS))}")
     return TASKS[name]
@@ -80,19 +82,44 @@ def get(name: str) -> Task:
 
 def names(transfer: bool | None = None) -> list[str]:
     """Task names, sorted; only transfer tasks (True) or only pre-training tasks (False)."""
-    _load_builtin()
     return sorted(n for n, t in TASKS.items() if transfer is None or t.transfer == transfer)
 
 
-def make(name: str, character: str, num_envs: int, seed: int | None = None):
-    """A batch env of task ``name`` for ``character``; a character the task is not defined for
-    is a ValueError naming both."""
-    task = get(name)
-    if character not in task.characters:
-        raise ValueError(f"task {name!r} is defined for {', '.join(task.characters)}, not the {character}")
-    return task.make(character, num_envs, seed)
+def make(name: str, character: str, num_envs: int, seed: int | None = None, *, clips=None, config=None,
+         backend: str = "native"):
+    """A batch env of task ``name`` for ``character`` (``Task.make``)."""
+    return get(name).make(character, num_envs, seed, clips=clips, config=config, backend=backend)
 
 
-def _load_builtin() -> None:
-    """The built-in tasks register themselves when their modules are imported."""
-    from . import carry_env, direction_env, dribble_env, heading_env  # noqa: F401
+def characters() -> list[str]:
+    """Every character some task is defined for, in the registry's order."""
+    return list(dict.fromkeys(c for t in TASKS.values() for c in t.characters))
+
+
+def pretraining_task(character: str) -> str:
+    """The name of the pre-training task defined for ``character`` (imitation; direction for the
+    Ant, which has no motion data)."""
+    found = [t.name for t in TASKS.values() if not t.transfer and character in t.characters]
+    if len(found) != 1:
+        raise ValueError(f"no single pre-training task for the {character} (found: {', '.join(found) or 'none'})")
+    return found[0]
+
+
+# --- the tasks ---------------------------------------------------------------------------------
+
+register_task(Task("imitation", ("humanoid", "biped", "trex"), "imitation.envs.imitation_env:ImitationEnv",
+                   transfer=False, clips=True, gym_id="primo/Imitation-v0",
+                   description="imitate reference clips (pre-training)"))
+register_task(Task("direction", ("ant",), "imitation.envs.direction_env:DirectionEnv", transfer=False,
+                   gym_id="primo/Direction-v0",
+                   description="the Ant runs in a direction drawn from [0, 3 pi / 2] (pre-training)"))
+register_task(Task("holdout", ("ant",), "imitation.envs.direction_env:DirectionEnv", transfer=True,
+                   gym_id="primo/Holdout-v0", config="imitation.envs.direction_env:HOLDOUT",
+                   description="the Ant runs in a held-out direction, from [3 pi / 2, 2 pi]"))
+register_task(Task("heading", ("humanoid", "biped"), "imitation.envs.heading_env:HeadingEnv", transfer=True,
+                   gym_id="primo/Heading-v0",
+                   description="run at 1 m/s in a target heading that turns by up to 0.15 rad a step"))
+register_task(Task("carry", ("humanoid",), "imitation.envs.carry_env:CarryEnv", transfer=True,
+                   gym_id="primo/Carry-v0", description="carry a 5 kg box from a source table to a target table"))
+register_task(Task("dribble", ("humanoid",), "imitation.envs.dribble_env:DribbleEnv", transfer=True,
+                   gym_id="primo/Dribble-v0", description="dribble a soccer ball to a target on the ground"))

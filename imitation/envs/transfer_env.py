@@ -16,10 +16,7 @@ normal noise of scale ``reset_noise`` rad/s on the hinge velocities (the root at
 so that the lowest geom of the character touches the ground. An episode ends (terminated) when a body
 other than the feet touches the ground (``Simulation.ground_contact``), when MuJoCo fails in
 that simulation, on a non-finite action or state; it is truncated at ``episode_seconds``.
-Finished environments reset inside the same step, as in ``ImitationEnv``.
-
-``delivery_terms``: the reward terms of the tasks that move an object to a target (carry,
-dribble).
+Finished environments reset inside the same step (``base.BatchEnv``).
 """
 from __future__ import annotations
 
@@ -31,11 +28,9 @@ import numpy as np
 
 from motion.characters import geom_z_extent
 
+from .base import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ, BatchEnv
 from .features import heading, state_features
-from .imitation_env import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ
 from .pd_targets import PDTargets
-from .sim import Simulation
-from .tasks import SnapshotEnv
 
 
 @dataclass(frozen=True)
@@ -53,31 +48,30 @@ class TransferConfig:
     nthread: int = 0
 
 
-class TransferEnv(SnapshotEnv, ABC):
-    """The batch interface of ``ImitationEnv`` (see ``imitation.tasks``) for a task with a goal
-    of its own. Attributes: ``num_envs``, ``state_size``, ``goal_size``, ``action_size``,
+class TransferEnv(BatchEnv, ABC):
+    """The batch interface (``base.BatchEnv``) for a task with a goal of its own. Attributes: ``num_envs``, ``state_size``, ``goal_size``, ``action_size``,
     ``sim``, ``rng`` (everything random comes from it), ``pd`` (the action mapping), ``steps``
     (N,) control steps since each environment's reset. ``diagnostics``: the info arrays that are
     not terms of the reward (trainers and evaluations report them apart)."""
 
+    Config = TransferConfig
     goal_size: int = 0
     diagnostics: tuple[str, ...] = ()
 
-    def __init__(self, character: str, num_envs: int, seed: int | None, config: TransferConfig):
-        self.config = cfg = config
-        self.sim = Simulation(character, num_envs, cfg.physics_hz, cfg.control_hz, cfg.nthread, edit=self._scene)
-        self.character = self.sim.character
-        model = self.model = self.sim.model
+    def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
+                 config: TransferConfig | None = None, *, backend: str = "native"):
+        self.config = cfg = config or self.Config()
+        self._init_physics(character, num_envs, seed, cfg.physics_hz, cfg.control_hz, cfg.nthread, backend,
+                           edit=self._scene)
+        model = self.model
         # The character is the tree under body 1; the scene's bodies, added after it, follow.
         in_character = model.body_rootid[1:] == 1
         B = int(in_character.sum())
         if not in_character[:B].all():
             raise RuntimeError("the scene's bodies must come after the character's in the model")
         self._bodies = slice(1, 1 + B)
-        self.num_envs = num_envs
         self.state_size = 1 + 13 * B
         self.action_size = model.nu
-        self.rng = np.random.default_rng(seed)
         self.pd = PDTargets(model, cfg.action_scale)
         hinges = model.actuator_trnid[:, 0]
         self._hinge_qpos, self._hinge_dof = model.jnt_qposadr[hinges], model.jnt_dofadr[hinges]
@@ -85,8 +79,7 @@ class TransferEnv(SnapshotEnv, ABC):
         self._root_z = int(model.jnt_qposadr[model.body_jntadr[1]]) + 2
         self._character_geoms = np.flatnonzero((model.geom_bodyid >= 1) & (model.geom_bodyid < 1 + B))
         self._max_steps = int(round(cfg.episode_seconds * cfg.control_hz))
-        b = self.sim.batch
-        self._geom_xpos, self._geom_xmat = b.bind("geom_xpos"), b.bind("geom_xmat")
+        self._geom_xpos, self._geom_xmat = self.sim.data("geom_xpos"), self.sim.data("geom_xmat")
         self.steps = np.zeros(num_envs, dtype=np.int64)
 
     # --- what a task defines ----------------------------------------------------------------
@@ -133,10 +126,10 @@ class TransferEnv(SnapshotEnv, ABC):
         self.steps[ids] = 0
         qpos, qvel = self._start_states(len(ids))
         self._reset_task(ids, qpos, qvel)
-        self._set_state(ids, qpos, qvel)
+        self._set_start_state(ids, qpos, qvel)
         lowest = geom_z_extent(self.model, geom_xpos=self._geom_xpos[ids], geom_xmat=self._geom_xmat[ids])[0]
         qpos[:, self._root_z] -= lowest[:, self._character_geoms].min(axis=1)
-        self._set_state(ids, qpos, qvel)
+        self._set_start_state(ids, qpos, qvel)
 
     def _around(self, centres: np.ndarray, distance: tuple[float, float]) -> np.ndarray:
         """(k, 2) points at distances drawn uniformly from ``distance`` (m) in directions drawn
@@ -144,11 +137,6 @@ class TransferEnv(SnapshotEnv, ABC):
         r = self.rng.uniform(distance[0], distance[1], size=len(centres))
         phi = self.rng.uniform(0.0, 2.0 * np.pi, size=len(centres))
         return centres + r[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
-
-    def _set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        errors = self.sim.set_state(ids, qpos, qvel)
-        if len(errors.ids):
-            raise RuntimeError(f"simulation {int(errors.ids[0])} cannot start: {errors.messages[0]}")
 
     # --- observations -----------------------------------------------------------------------
 
@@ -168,7 +156,7 @@ class TransferEnv(SnapshotEnv, ABC):
         state = state_features(self.sim.xpos[ids, c], self.sim.xquat[ids, c], lin[:, c], ang[:, c])
         return state, self._goal(ids, lin, ang)
 
-    # --- the API (snapshot, restore and reset: SnapshotEnv's) --------------------------------
+    # --- the API (snapshot, restore and reset: BatchEnv's) -----------------------------------
 
     def targets(self, actions: np.ndarray) -> np.ndarray:
         """PD targets (N, nu) rad for actions (N, nu), as on the imitation task."""
@@ -179,21 +167,12 @@ class TransferEnv(SnapshotEnv, ABC):
         terminated (N,), truncated (N,), info) with info holding each reward term (N,),
         ``final_state``/``final_goal``/``done`` for finished environments and ``errors`` (per
         simulation messages: MuJoCo failures, non-finite actions and states)."""
-        N = self.num_envs
-        actions = np.asarray(actions, dtype=np.float64).reshape(N, self.action_size)
-        bad_action = ~np.isfinite(actions).all(axis=1)
-        errors: dict[int, str] = {int(i): "non-finite action" for i in np.flatnonzero(bad_action)}
-        actions = np.where(bad_action[:, None], 0.0, actions)
+        actions, errors = self._checked_actions(actions)
         com_before = self.com()[:, :2].copy()
         self._before_step()
-        failed = self.sim.step(self.pd.targets(actions))
-        errors.update({int(i): f"MuJoCo: {m}" for i, m in zip(failed.ids, failed.messages)})
+        self._step_physics(self.pd.targets(actions), errors)
         self.steps += 1
-        unstable = ~(np.isfinite(self.sim.qpos).all(axis=1) & np.isfinite(self.sim.qvel).all(axis=1))
-        errors.update({int(i): "non-finite state" for i in np.flatnonzero(unstable) if int(i) not in errors})
-        failed_now = np.zeros(N, dtype=bool)
-        failed_now[list(errors)] = True
-
+        failed_now = self._failures(errors)
         with np.errstate(invalid="ignore"):  # a failed simulation's terms are NaN, and replaced
             terms = self._reward_terms((self.com()[:, :2] - com_before) / self.sim.dt)
         terms = {k: np.where(failed_now, 0.0, v) for k, v in terms.items()}
@@ -201,47 +180,7 @@ class TransferEnv(SnapshotEnv, ABC):
         self._after_step()
         terminated = self.sim.ground_contact() | failed_now
         truncated = ~terminated & (self.steps >= self._max_steps)
-        state, goal = self.observe()
-        done = np.flatnonzero(terminated | truncated)
         info: dict = dict(terms)
         info["errors"] = errors
-        if len(done):
-            info["final_state"], info["final_goal"], info["done"] = state[done], goal[done], done
-            self._reset_envs(done)
-            state[done], goal[done] = self.observe(done)
+        state, goal = self._autoreset(*self.observe(), terminated, truncated, info)
         return state, goal, reward, terminated, truncated, info
-
-
-def delivery_terms(com: np.ndarray, com_velocity: np.ndarray, obj: np.ndarray, obj_velocity: np.ndarray,
-                   target: np.ndarray, target_speed: float, near: float,
-                   scales: tuple[float, float, float, float]) -> dict[str, np.ndarray]:
-    """The MCP terms of moving an object (the carry task's box, the dribble task's ball) to a
-    target, each (N,) in [0, 1]; ``scales`` (c_cv, c_cp, c_bv, c_bp):
-
-        r_cv = exp(-c_cv max(0, v^ - u_o . v_com)^2)  the character goes to the object at v^
-        r_cp = exp(-c_cp ||x_o - x_com||^2)           and is near it
-        r_bv = exp(-c_bv max(0, v^ - u_t . v_o)^2)    the object goes to the target at v^
-        r_bp = exp(-c_bp ||x_t - x_o||^2)             and is at it
-
-    com (N, 3) and com_velocity (N, 2) the character's centre of mass; obj (N, 3) and
-    obj_velocity (N, 2) the object's position and horizontal velocity; target (N, K): where the
-    object must go, compared with obj[:, :K] in r_bp (K = 3 for a box on a table, 2 for a ball
-    on the ground). u_o, u_t: horizontal unit directions from the centre of mass to the object
-    and from the object to the target; metres, m/s. Only reaching the object and the target
-    counts beyond ``near`` (m, horizontally): within it r_cv, r_bv are 1, since there is no
-    farther to go (a character standing on the target with the ball would otherwise be paid to
-    push it away)."""
-    c_cv, c_cp, c_bv, c_bp = scales
-
-    def towards(offset: np.ndarray, velocity: np.ndarray, scale: float) -> np.ndarray:
-        distance = np.linalg.norm(offset, axis=1)
-        speed = (offset * velocity).sum(axis=1) / np.maximum(distance, 1e-9)
-        return np.where(distance < near, 1.0, np.exp(-scale * np.square(np.maximum(0.0, target_speed - speed))))
-
-    to_obj = obj[:, :2] - com[:, :2]
-    to_target = target[:, :2] - obj[:, :2]
-    K = target.shape[1]
-    return {"r_cv": towards(to_obj, com_velocity, c_cv),
-            "r_cp": np.exp(-c_cp * np.square(to_obj).sum(axis=1)),
-            "r_bv": towards(to_target, obj_velocity, c_bv),
-            "r_bp": np.exp(-c_bp * np.square(target - obj[:, :K]).sum(axis=1))}

@@ -1,14 +1,21 @@
-"""Gymnasium vector environments over the batch tasks: ``primo/Imitation-v0``, ``primo/Direction-v0``
-and the transfer tasks ``primo/Heading-v0``, ``primo/Holdout-v0``, ``primo/Carry-v0``,
+"""Gymnasium vector environments over the batch tasks, one per task of the registry
+(``tasks.TASKS``, its ``gym_id``): ``primo/Imitation-v0``, ``primo/Direction-v0`` and the
+transfer tasks ``primo/Heading-v0``, ``primo/Holdout-v0``, ``primo/Carry-v0``,
 ``primo/Dribble-v0``.
 
     env = gymnasium.make_vec("primo/Imitation-v0", num_envs=64, character="humanoid",
                              clips=["walk.json", ...], seed=0)
 
-Observations are a Dict of ``state`` (N, S) and ``goal`` (N, G), float32; actions (N, nu) in
-[-1, 1] (PD targets around the default pose, scaled to each joint's range). Finished
-environments reset in the same step (``autoreset_mode`` SAME_STEP): their last observation is
-in ``info["final_obs"]`` where ``info["_final_obs"]`` is set. Reward terms are in ``info`` too.
+Keywords: ``character`` (default: the task's first), ``clips`` (tasks that imitate), ``seed``,
+``config`` (the task's config dataclass), ``backend`` (the physics, default "native"), and any
+field of the task's config as a keyword of its own. Observations are a Dict of ``state`` (N, S)
+and ``goal`` (N, G), float32; actions (N, nu) in [-1, 1] (PD targets around the default pose,
+scaled to each joint's range). Finished environments reset in the same step
+(``autoreset_mode`` SAME_STEP): their last observation is in ``info["final_obs"]`` where
+``info["_final_obs"]`` is set. Reward terms are in ``info`` too.
+
+``register`` registers every task's id with Gymnasium by string entry point: it imports neither
+MuJoCo nor torch (``import imitation`` calls it).
 """
 from __future__ import annotations
 
@@ -18,11 +25,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .carry_env import CarryConfig, CarryEnv
-from .direction_env import HOLDOUT, DirectionConfig, DirectionEnv
-from .dribble_env import DribbleConfig, DribbleEnv
-from .heading_env import HeadingConfig, HeadingEnv
-from .imitation_env import ImitationConfig, ImitationEnv
+from . import tasks
 
 
 def configured(env_id: str, default, config, overrides: dict):
@@ -80,72 +83,20 @@ class BatchVecEnv(VectorEnv):
         return self._obs(state, goal), reward, terminated, truncated, info
 
 
-class ImitationVecEnv(BatchVecEnv):
-    """``primo/Imitation-v0``: the imitation task (see ``imitation.imitation_env``)."""
+class TaskVecEnv(BatchVecEnv):
+    """The Gymnasium ``VectorEnv`` of registered task ``task`` (see the module's docstring)."""
 
-    def __init__(self, num_envs: int = 16, character: str = "humanoid", clips=None, seed: int | None = None,
-                 config: ImitationConfig | None = None, **overrides):
-        if not clips:
-            raise ValueError("primo/Imitation-v0 needs clips=[...]: files or CharacterMotions")
-        cfg = configured("primo/Imitation-v0", ImitationConfig(), config, overrides)
-        super().__init__(ImitationEnv(character, list(clips), num_envs=num_envs, seed=seed, config=cfg))
-
-
-class DirectionVecEnv(BatchVecEnv):
-    """``primo/Direction-v0``: the Ant runs in a direction (see ``imitation.direction_env``).
-    Keyword options beyond ``config`` override ``DirectionConfig``'s fields."""
-
-    def __init__(self, num_envs: int = 16, seed: int | None = None, config: DirectionConfig | None = None,
-                 **overrides):
-        cfg = configured("primo/Direction-v0", DirectionConfig(), config, overrides)
-        super().__init__(DirectionEnv(num_envs=num_envs, seed=seed, config=cfg))
-
-
-class HoldoutVecEnv(BatchVecEnv):
-    """``primo/Holdout-v0``: the direction task over the held-out directions (``HOLDOUT``).
-    Keyword options beyond ``config`` override its fields."""
-
-    def __init__(self, num_envs: int = 16, seed: int | None = None, config: DirectionConfig | None = None,
-                 **overrides):
-        cfg = configured("primo/Holdout-v0", HOLDOUT, config, overrides)
-        super().__init__(DirectionEnv(num_envs=num_envs, seed=seed, config=cfg))
-
-
-class HeadingVecEnv(BatchVecEnv):
-    """``primo/Heading-v0``: run in a turning target heading (see ``imitation.heading_env``).
-    Keyword options beyond ``config`` override ``HeadingConfig``'s fields."""
-
-    def __init__(self, num_envs: int = 16, character: str = "humanoid", seed: int | None = None,
-                 config: HeadingConfig | None = None, **overrides):
-        cfg = configured("primo/Heading-v0", HeadingConfig(), config, overrides)
-        super().__init__(HeadingEnv(character, num_envs=num_envs, seed=seed, config=cfg))
-
-
-class CarryVecEnv(BatchVecEnv):
-    """``primo/Carry-v0``: the humanoid carries a box between tables (see
-    ``imitation.carry_env``). Keyword options beyond ``config`` override ``CarryConfig``'s fields."""
-
-    def __init__(self, num_envs: int = 16, seed: int | None = None, config: CarryConfig | None = None, **overrides):
-        cfg = configured("primo/Carry-v0", CarryConfig(), config, overrides)
-        super().__init__(CarryEnv("humanoid", num_envs=num_envs, seed=seed, config=cfg))
-
-
-class DribbleVecEnv(BatchVecEnv):
-    """``primo/Dribble-v0``: the humanoid dribbles a ball to a target (see
-    ``imitation.dribble_env``). Keyword options beyond ``config`` override ``DribbleConfig``'s
-    fields."""
-
-    def __init__(self, num_envs: int = 16, seed: int | None = None, config: DribbleConfig | None = None, **overrides):
-        cfg = configured("primo/Dribble-v0", DribbleConfig(), config, overrides)
-        super().__init__(DribbleEnv("humanoid", num_envs=num_envs, seed=seed, config=cfg))
+    def __init__(self, task: str, num_envs: int = 16, character: str | None = None, clips=None,
+                 seed: int | None = None, config=None, backend: str = "native", **overrides):
+        entry = tasks.get(task)
+        cfg = configured(entry.gym_id, entry.default_config(), config, overrides)
+        super().__init__(entry.make(character or entry.characters[0], num_envs, seed, clips=clips, config=cfg,
+                                    backend=backend))
 
 
 def register() -> None:
-    """Register primo's environments with Gymnasium (done on ``import imitation``)."""
-    if "primo/Imitation-v0" not in gymnasium.registry:
-        gymnasium.register(id="primo/Imitation-v0", vector_entry_point="imitation.vector_env:ImitationVecEnv")
-    if "primo/Direction-v0" not in gymnasium.registry:
-        gymnasium.register(id="primo/Direction-v0", vector_entry_point="imitation.vector_env:DirectionVecEnv")
-    for name in ("Holdout", "Heading", "Carry", "Dribble"):
-        if f"primo/{name}-v0" not in gymnasium.registry:
-            gymnasium.register(id=f"primo/{name}-v0", vector_entry_point=f"imitation.vector_env:{name}VecEnv")
+    """Register every task of the registry with Gymnasium (done on ``import imitation``)."""
+    for task in tasks.TASKS.values():
+        if task.gym_id not in gymnasium.registry:
+            gymnasium.register(id=task.gym_id, vector_entry_point="imitation.envs.vector_env:TaskVecEnv",
+                               kwargs={"task": task.name})

@@ -16,10 +16,15 @@ from typing import Callable
 import numpy as np
 import torch
 
+from imitation.envs import tasks
 from motion import characters
 
 from . import policies
-from .ppo import CHECKPOINT, PPOConfig, RunningNorm, diagnostic_values, prefixed, read_checkpoint, reward_terms
+from .checkpoints import prefixed, read_checkpoint
+from .config import PPOConfig
+from .normalizers import RunningNorm
+from .ppo import diagnostic_values, reward_terms
+from .run_folder import RunFolder
 
 Actor = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -27,7 +32,7 @@ Actor = Callable[[np.ndarray, np.ndarray], np.ndarray]
 def load_run(run_dir: str | Path) -> tuple[Actor, dict]:
     """The deterministic actor (state (N, S), goal (N, G)) -> actions (N, A) of a run's last
     checkpoint, and the checkpoint's metadata (character, config, ...)."""
-    path = Path(run_dir) / CHECKPOINT
+    path = RunFolder(run_dir).checkpoint
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no checkpoint (is {run_dir} a `primo pretrain` run folder?)")
     tensors, meta = read_checkpoint(path)
@@ -39,7 +44,9 @@ def load_run(run_dir: str | Path) -> tuple[Actor, dict]:
     policy = policies.build(cfg.policy, state_norm.mean.shape[0], goal_norm.mean.shape[0], action_size,
                             **cfg.policy_options)
     policy.load_state_dict(prefixed(tensors, "policy."))
-    return deterministic_actor(policy, state_norm, goal_norm), {"task": "imitation", **meta}
+    # Every checkpoint names its task; the character's pre-training task stands in where one does not.
+    return deterministic_actor(policy, state_norm, goal_norm), {**meta, "task": meta.get("task") or
+                                                                tasks.pretraining_task(meta["character"])}
 
 
 def load_primitive_set(path: str | Path) -> tuple[Actor, dict]:

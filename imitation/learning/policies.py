@@ -5,15 +5,19 @@ value function V(s, g). ``mcp`` is the paper's multiplicative compositional poli
 k Gaussian primitives that see only the state, composed by a gating network w(s, g) in
 [0, 1]^k; ``scratch`` the paper's baseline, one Gaussian MLP with a fixed diagonal sigma.
 Further baselines (finetune with input injection, hierarchical, option-critic, mixture of
-experts, latent space) register the same way and the trainer needs no change.
+experts, latent space) register the same way (a class here, a line in ``config.POLICIES``) and
+the trainer needs no change.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
 
 import torch
 from torch import nn
+
+from imitation.envs.tasks import load
+
+from .config import POLICIES
 
 
 #: Bounds of a primitive's log standard deviation (actions live in about [-1, 1]).
@@ -128,11 +132,9 @@ class ScratchPolicy(nn.Module):
         return self.value_net(torch.cat([state, goal], dim=-1)).squeeze(-1)
 
 
-POLICIES: dict[str, Callable[..., nn.Module]] = {"mcp": MCPPolicy, "scratch": ScratchPolicy}
-
-
 def build(name: str, state_size: int, goal_size: int, action_size: int, **options) -> nn.Module:
-    """The policy called ``name`` ("mcp", "scratch"), with its options (e.g. k for MCP)."""
+    """The policy called ``name`` (a key of ``config.POLICIES``: "mcp", "scratch"), with its
+    options (e.g. k for MCP)."""
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; known: {', '.join(POLICIES)}")
-    return POLICIES[name](state_size, goal_size, action_size, **options)
+    return load(POLICIES[name])(state_size, goal_size, action_size, **options)

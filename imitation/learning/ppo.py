@@ -1,26 +1,20 @@
-"""PPO pre-training of MCP (or a baseline policy) on the imitation task, CleanRL-style.
+"""The PPO loop, CleanRL-style, over any task's batch env (``run_ppo``).
 
-``train`` reads top to bottom: build the batch env, the policy, the optimisers and the
-normalisers; then per iteration collect ``num_envs x steps_per_env`` samples with the batch env
-(no Gymnasium wrapper), compute GAE(lambda) advantages and TD(lambda) returns (``gae``), update
-with the clipped PPO objective, log a row of ``metrics.csv`` and redraw ``learning_curve.png``,
-and checkpoint every ``checkpoint_every`` samples. Checkpoints are written at iteration
-boundaries and hold everything the next iteration depends on (parameters, optimiser state,
-normalisers, every RNG and the environments' full state), so ``resume=True`` continues exactly
-as an uninterrupted run would. Ctrl-C writes the last iteration boundary's checkpoint.
-At the end the MCP primitives are exported into ``out_dir/primitives/`` (``primitive_set``).
+Per iteration it collects ``num_envs x steps_per_env`` samples with the batch env (no Gymnasium
+wrapper), computes GAE(lambda) advantages and TD(lambda) returns (``advantages.gae``), updates
+with the clipped PPO objective, logs a row of ``metrics.csv``, redraws the learning curve and
+adds TensorBoard scalars (``runlog``), and checkpoints every ``checkpoint_every`` samples
+(``checkpoints``). Checkpoints are written at iteration boundaries and hold everything the next
+iteration depends on (parameters, optimiser state, normalisers, every RNG and the environments'
+full state), so ``resume=True`` continues exactly as an uninterrupted run would. Ctrl-C writes
+the last iteration boundary's checkpoint. Pre-training (``pretrain``) and transfer training
+(``transfer``) both run it.
 """
 from __future__ import annotations
 
-import csv
 import dataclasses
-import hashlib
-import io
-import json
 import math
 import time
-import tomllib
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -28,346 +22,20 @@ import numpy as np
 import torch
 from torch import nn
 
-from primo.files import atomic_open, atomic_write_bytes
-
-from . import policies, tasks
-from .imitation_env import ImitationConfig, ImitationEnv
-
-PRESETS = Path(__file__).resolve().parent / "presets"
-# The update's figures, means over its minibatches, in every metrics row.
-UPDATE_STATS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
-CHECKPOINT = "checkpoint.safetensors"
-CHECKPOINT_FORMAT = 1
+from .advantages import gae
+from .checkpoints import (CHECKPOINT_FORMAT, env_state, load_optimizer, optimizer_tensors, prefixed, read_checkpoint,
+                          restore_env, write_checkpoint)
+from .config import PPOConfig
+from .normalizers import RunningNorm
+from .run_folder import RunFolder
+from .runlog import UPDATE_STATS, TensorBoard, plot_learning_curve, read_metrics, write_metrics
 
 
-@dataclass
-class PPOConfig:
-    """num_envs x steps_per_env samples per iteration (the batch), split into minibatches of
-    ``minibatch`` for ``epochs`` passes. optimizer: "sgd" (with ``momentum``, as the paper's
-    tables) or "adam"; separate step sizes for the policy and the value function. clip: the
-    likelihood-ratio clip epsilon. gamma, lam: discount and TD(lambda) = GAE(lambda).
-    max_grad_norm: 0 for none. target_kl: end an iteration's epochs early once the approximate
-    KL to the collecting policy passes it (0 for never). budget and checkpoint_every count samples."""
-
-    policy: str = "mcp"
-    policy_options: dict = field(default_factory=lambda: {"k": 8})
-    num_envs: int = 64
-    steps_per_env: int = 64
-    minibatch: int = 256
-    epochs: int = 1
-    optimizer: str = "sgd"
-    momentum: float = 0.9
-    policy_lr: float = 2e-5
-    value_lr: float = 1e-2
-    clip: float = 0.02
-    gamma: float = 0.95
-    lam: float = 0.95
-    entropy_coef: float = 0.0
-    max_grad_norm: float = 0.0
-    target_kl: float = 0.0
-    normalize_advantages: bool = True
-    obs_clip: float = 10.0
-    seed: int = 0
-    checkpoint_every: int = 1_000_000
-    budget: int = 20_000_000
-
-    @property
-    def batch_size(self) -> int:
-        return self.num_envs * self.steps_per_env
-
-    def validate(self) -> "PPOConfig":
-        for name in ("num_envs", "steps_per_env", "minibatch", "epochs", "budget", "checkpoint_every"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
-        if self.optimizer not in ("sgd", "adam"):
-            raise ValueError(f"optimizer must be 'sgd' or 'adam', got {self.optimizer!r}")
-        if self.policy not in policies.POLICIES:
-            raise ValueError(f"unknown policy {self.policy!r}; known: {', '.join(policies.POLICIES)}")
-        if not 0 < self.clip:
-            raise ValueError(f"clip must be positive, got {self.clip}")
-        return self
-
-
-def preset_names() -> list[str]:
-    """The bundled presets' names (``imitation/presets/NAME.toml``), sorted."""
-    return sorted(p.stem for p in PRESETS.glob("*.toml"))
-
-
-def load_preset(name: str) -> PPOConfig:
-    """A bundled preset by name. Never a path: the name is looked up among ``preset_names()``
-    before anything is opened, so a request field (the service's ``preset``) cannot reach the
-    filesystem. A TOML file of the user's is ``load_preset_file``'s."""
-    known = preset_names()
-    if not isinstance(name, str) or name not in known:
-        raise ValueError(f"unknown preset {name!r}; known: {', '.join(known)}")
-    return load_preset_file(PRESETS / f"{name}.toml")
-
-
-def load_preset_file(path: str | Path) -> PPOConfig:
-    """A preset from a TOML file (the CLI's ``--preset FILE.toml``). Keys are PPOConfig's
-    fields; an unknown key is an error naming it and the file."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: no such preset file")
-    with open(path, "rb") as f:
-        try:
-            data = tomllib.load(f)
-        except tomllib.TOMLDecodeError as e:
-            raise ValueError(f"{path}: {e}") from None
-    fields = {f.name: f for f in dataclasses.fields(PPOConfig)}
-    for key, value in data.items():
-        if key not in fields:
-            raise ValueError(f"{path}: unknown key {key!r}; known: {', '.join(fields)}")
-        if key == "policy_options" and not isinstance(value, dict):
-            raise ValueError(f"{path}: policy_options must be a table")
-    try:
-        return PPOConfig(**data).validate()
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"{path}: {e}") from None
-
-
-def preset_from_argument(value: str) -> PPOConfig:
-    """The CLI's ``--preset``: a bundled preset's name, or a path to a ``.toml`` file."""
-    if value in preset_names():
-        return load_preset(value)
-    if value.endswith(".toml"):
-        return load_preset_file(value)
-    raise ValueError(f"unknown preset {value!r}; known: {', '.join(preset_names())}, or a .toml file")
-
-
-# --- GAE(lambda) ---------------------------------------------------------------------------
-
-def gae(rewards, values, next_values, terminated, done, gamma: float, lam: float):
-    """Advantages and TD(lambda) returns (T, N) of a rollout.
-
-    values[t] = V(s_t); next_values[t] = V(s_{t+1}) of the observation that followed step t --
-    for a finished episode its final observation, not the next episode's first. terminated: no
-    bootstrap (the value after a fall is 0); done = terminated | truncated: the recursion stops
-    at an episode's end, and a truncated step still bootstraps with its final observation's value.
-    """
-    T = rewards.shape[0]
-    not_term = 1.0 - terminated.to(rewards.dtype)
-    not_done = 1.0 - done.to(rewards.dtype)
-    delta = rewards + gamma * next_values * not_term - values
-    adv = torch.zeros_like(rewards)
-    last = torch.zeros_like(rewards[0])
-    for t in reversed(range(T)):
-        last = delta[t] + gamma * lam * not_done[t] * last
-        adv[t] = last
-    return adv, adv + values
-
-
-# --- observation normalisation ---------------------------------------------------------------
-
-class RunningNorm(nn.Module):
-    """Running mean and variance of observations (float64, Chan's parallel update), applied as
-    (x - mean) / sqrt(var + eps), clipped to +-clip. Buffers, so they save with the model."""
-
-    def __init__(self, size: int, clip: float = 10.0, eps: float = 1e-8):
-        super().__init__()
-        self.clip, self.eps = float(clip), float(eps)
-        self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
-        self.register_buffer("var", torch.ones(size, dtype=torch.float64))
-        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
-
-    def update(self, x: torch.Tensor) -> None:
-        x = x.reshape(-1, self.mean.shape[0]).to(torch.float64)
-        n = x.shape[0]
-        if n == 0:
-            return
-        bmean, bvar = x.mean(0), x.var(0, unbiased=False)
-        total = self.count + n
-        delta = bmean - self.mean
-        m2 = self.var * self.count + bvar * n + delta ** 2 * self.count * n / total
-        self.mean.copy_(self.mean + delta * n / total)
-        self.var.copy_(m2 / total)
-        self.count.copy_(total)
-
-    @classmethod
-    def from_tensors(cls, tensors: dict, prefix: str, clip: float = 10.0) -> "RunningNorm":
-        """The normaliser saved in ``tensors`` under ``prefix`` (e.g. "state_norm.")."""
-        own = prefixed(tensors, prefix)
-        norm = cls(own["mean"].shape[0], clip)
-        norm.load_state_dict(own)
-        return norm
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = (x.to(torch.float64) - self.mean) / torch.sqrt(self.var + self.eps)
-        return y.clamp(-self.clip, self.clip).to(torch.float32)
-
-
-# --- checkpoints -----------------------------------------------------------------------------
-
-def prefixed(tensors: dict, prefix: str) -> dict:
-    """The tensors named ``prefix...``, with the prefix taken off their names."""
-    return {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
-
-
-def env_state(env: ImitationEnv, state: np.ndarray, goal: np.ndarray) -> tuple[dict, dict]:
-    """The environments' snapshot and current observations as checkpoint tensors and JSON."""
-    arrays, meta = env.snapshot()
-    arrays.update({"state": state, "goal": goal})
-    return {f"env.{k}": torch.from_numpy(np.array(v)) for k, v in arrays.items()}, meta
-
-
-def restore_env(env: ImitationEnv, tensors: dict, meta: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Restore a checkpoint's environments; returns their observations (state, goal)."""
-    arrays = {k: v.numpy() for k, v in prefixed(tensors, "env.").items()}
-    env.restore(arrays, meta)
-    return arrays["state"].copy(), arrays["goal"].copy()
-
-
-def optimizer_tensors(prefix: str, opt: torch.optim.Optimizer) -> tuple[dict, dict]:
-    """An optimiser's state: per-parameter tensors (momentum buffers, Adam moments and steps) as
-    tensors, the rest (param groups, scalar entries) as JSON."""
-    sd = opt.state_dict()
-    tensors, scalars = {}, {}
-    for pid, st in sd["state"].items():
-        for key, v in st.items():
-            if torch.is_tensor(v):
-                tensors[f"{prefix}.{pid}.{key}"] = v.detach().clone().contiguous()
-            else:
-                scalars[f"{pid}.{key}"] = v
-    return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
-
-
-def load_optimizer(prefix: str, opt: torch.optim.Optimizer, tensors: dict, meta: dict) -> None:
-    state: dict = {}
-    for name, v in tensors.items():
-        if name.startswith(prefix + "."):
-            pid, key = name[len(prefix) + 1:].split(".", 1)
-            state.setdefault(int(pid), {})[key] = v.clone()
-    for name, v in meta["scalars"].items():
-        pid, key = name.split(".", 1)
-        state.setdefault(int(pid), {})[key] = v
-    opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
-
-
-def read_checkpoint(path: Path) -> tuple[dict, dict]:
-    from safetensors.torch import load_file
-    from safetensors import safe_open
-    tensors = load_file(str(path))
-    with safe_open(str(path), "pt") as f:
-        meta = json.loads(f.metadata()["primo"])
-    if meta.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a primo checkpoint of format {CHECKPOINT_FORMAT}")
-    return tensors, meta
-
-
-def write_checkpoint(path: Path, tensors: dict, meta: dict) -> None:
-    from safetensors.torch import save
-    atomic_write_bytes(path, save(tensors, metadata={"primo": json.dumps(meta)}))
-
-
-# --- logging ---------------------------------------------------------------------------------
-
-def write_metrics(path: Path, rows: list[dict]) -> None:
-    columns: list[str] = []
-    for row in rows:
-        columns += [k for k in row if k not in columns]
-    with atomic_open(path, "w") as f:
-        w = csv.DictWriter(f, fieldnames=columns)
-        w.writeheader()
-        w.writerows(rows)
-
-
-def read_metrics(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    def number(v):
-        if v in ("", None):
-            return math.nan
-        try:
-            return int(v)
-        except ValueError:
-            return float(v)
-    with open(path, newline="") as f:
-        return [{k: number(v) for k, v in row.items()} for row in csv.DictReader(f)]
-
-
-def plot_learning_curve(path: Path, rows: list[dict]) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
-    samples = [r["samples"] for r in rows]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    a.plot(samples, [r["reward"] for r in rows], label="reward / step")
-    # Rows of a run resumed by another version of primo may lack terms, or have others.
-    terms = list(dict.fromkeys(k for r in rows for k in r if k.startswith("r_")))
-    for key in terms:
-        a.plot(samples, [r.get(key, math.nan) for r in rows], label=key[2:], alpha=0.6)
-    a.set_xlabel("samples"), a.set_ylabel("mean reward per step"), a.legend(fontsize=8)
-    b.plot(samples, [r["episode_length"] for r in rows])
-    b.set_xlabel("samples"), b.set_ylabel("mean episode length (steps)")
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=80)
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def file_hashes(clips: list) -> list[dict]:
-    out = []
-    for c in clips:
-        p = Path(c)
-        out.append({"file": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest()})
-    return out
-
-
-# --- the trainer -----------------------------------------------------------------------------
-
-def make_pretrain_env(character: str, clips: list, num_envs: int, seed: int,
-                      env_config: ImitationConfig | None = None):
-    """The pre-training task's batch env: imitation of ``clips`` (humanoid, biped, T-Rex), or
-    for the Ant, which has no motion data, the direction task (``clips`` must be empty)."""
-    if character == "ant":
-        if clips:
-            raise ValueError("the Ant pre-trains on the direction task: it takes no clips")
-        return tasks.make("direction", "ant", num_envs, seed)
-    if not clips:
-        raise ValueError(f"pre-training the {character} needs reference clips (--clips)")
-    return ImitationEnv(character, list(clips), num_envs=num_envs, seed=seed, config=env_config)
-
-
-def train(character: str, clips: list, config: PPOConfig, out_dir: str | Path, resume: bool = False,
-          progress: bool = True, env_config: ImitationConfig | None = None,
-          on_iteration: Callable[[dict], bool | None] | None = None) -> dict:
-    """Pre-train ``config.policy`` on ``character`` for ``config.budget`` samples: imitation of
-    ``clips``, or the direction task for the Ant. Writes into ``out_dir`` (metrics.csv,
-    learning_curve.png, tensorboard/, checkpoint.safetensors) and, for MCP, the primitive set
-    ``out_dir/primitives/`` with the pre-training gating network beside it. Returns the final
-    metrics row plus paths."""
-    from .primitive_set import export_primitives
-
-    cfg = config.validate()
-    out = Path(out_dir)
-    env = make_pretrain_env(character, clips, cfg.num_envs, cfg.seed, env_config)
-    torch.manual_seed(cfg.seed)
-    policy = policies.build(cfg.policy, env.state_size, env.goal_size, env.action_size, **cfg.policy_options)
-    state_norm = RunningNorm(env.state_size, cfg.obs_clip)
-    goal_norm = RunningNorm(env.goal_size, cfg.obs_clip)
-    task = "direction" if character == "ant" else "imitation"
-    run = run_ppo(env, policy, cfg, out, state_norm=state_norm, goal_norm=goal_norm,
-                  meta={"character": character, "task": task, "clips": [str(c) for c in clips]},
-                  resume=resume, progress=progress, on_iteration=on_iteration)
-    final = run["rows"][-1] if run["rows"] else {}
-    info = {"character": character, "task": task, "policy": cfg.policy,
-            "k": cfg.policy_options.get("k") if cfg.policy == "mcp" else None,
-            "state_size": env.state_size, "goal_size": env.goal_size, "action_size": env.action_size,
-            "clips": file_hashes([c for c in clips if isinstance(c, (str, Path))]),
-            "budget": cfg.budget, "samples": run["samples"], "final_metrics": final}
-    exported = None
-    if cfg.policy == "mcp" and not run["stopped"]:
-        exported = export_primitives(policy, state_norm, info, out / "primitives", goal_norm=goal_norm)
-    return {**final, "samples": run["samples"], "iteration": run["iteration"], "stopped": run["stopped"],
-            "checkpoint": str(out / CHECKPOINT), "metrics": str(out / "metrics.csv"),
-            "learning_curve": str(out / "learning_curve.png"), "primitives": str(exported) if exported else None}
-
-
-def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: Path, *, state_norm: RunningNorm, goal_norm: RunningNorm,
+def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_norm: RunningNorm, goal_norm: RunningNorm,
             meta: dict, resume: bool = False, progress: bool = True, update_state_norm: bool = True,
             on_iteration: Callable[[dict], bool | None] | None = None) -> dict:
-    """The PPO loop over a batch env (any task of ``tasks``) until ``cfg.budget`` samples.
+    """The PPO loop over a batch env (any task of the registry) until ``cfg.budget`` samples,
+    writing into the run folder ``out`` (``RunFolder``).
 
     Only parameters with ``requires_grad`` are optimised (frozen primitives stay bit-identical);
     ``update_state_norm=False`` keeps the state normaliser as given (frozen primitives expect
@@ -377,8 +45,10 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: Path, *, state_norm: Ru
     checkpoint. Returns rows, samples, iteration and stopped."""
     from tqdm import tqdm
 
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    ckpt_path, metrics_path, curve_path = out / CHECKPOINT, out / "metrics.csv", out / "learning_curve.png"
+    run_folder = RunFolder(out)
+    ckpt_path, metrics_path, curve_path = run_folder.checkpoint, run_folder.metrics, run_folder.learning_curve
     if not resume and ckpt_path.exists():
         raise ValueError(f"{out} already holds a checkpoint: pass --resume to continue it, or choose another --out")
     if resume and not ckpt_path.exists():
@@ -444,7 +114,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: Path, *, state_norm: Ru
     diagnostic_names = getattr(env, "diagnostics", ())
     bar = tqdm(total=total_iters * cfg.batch_size, initial=samples, unit="samples", unit_scale=True,
                disable=not progress, dynamic_ncols=True)
-    board = TensorBoard(out / "tensorboard", rows)
+    board = TensorBoard(run_folder.tensorboard, rows)
     last = snapshot()
     next_ckpt = (samples // cfg.checkpoint_every + 1) * cfg.checkpoint_every
     stopped = False
@@ -599,25 +269,3 @@ def reward_terms(info: dict, num_envs: int, diagnostics: tuple[str, ...] = ()) -
 def diagnostic_values(info: dict, diagnostics: tuple[str, ...]) -> dict[str, np.ndarray]:
     """The env's ``diagnostics`` (names of (N,) float arrays of ``info``) that this step reports."""
     return {k: info[k] for k in diagnostics if k in info}
-
-
-class TensorBoard:
-    """Each metrics row as TensorBoard scalars (``out/tensorboard/``), keyed by samples. A resumed
-    run appends to the same folder; rows already logged before the checkpoint are not repeated."""
-
-    def __init__(self, folder: Path, rows: list[dict]):
-        from tensorboardX import SummaryWriter
-        self.writer = SummaryWriter(str(folder), purge_step=int(rows[-1]["samples"]) + 1 if rows else None)
-
-    def add(self, row: dict) -> None:
-        for key, value in row.items():
-            if key not in ("iteration", "samples") and isinstance(value, (int, float)) and math.isfinite(value):
-                group = "reward" if key == "reward" or key.startswith("r_") else (
-                    "episode" if key in ("episode_length", "episodes", "falls") else
-                    "speed" if key.endswith("per_s") else
-                    "loss" if key in UPDATE_STATS or key == "minibatches" else "task")  # a task's diagnostics
-                self.writer.add_scalar(f"{group}/{key}", value, int(row["samples"]))
-        self.writer.flush()
-
-    def close(self) -> None:
-        self.writer.close()

@@ -21,13 +21,11 @@ import json
 import math
 from pathlib import Path
 
-import torch
-
 from primo.files import atomic_write_bytes, atomic_write_text
 
 FORMAT_VERSION = 1
 WEIGHTS, MANIFEST, PRETRAIN_GATING = "primitives.safetensors", "manifest.json", "pretrain_gating.safetensors"
-BUNDLED = Path(__file__).resolve().parent / "primitive_sets"
+BUNDLED = Path(__file__).resolve().parent.parent / "primitive_sets"
 
 
 def json_safe(value):
@@ -41,7 +39,7 @@ def json_safe(value):
     return value
 
 
-def export_primitives(policy: torch.nn.Module, normaliser, manifest_info: dict, out_dir: str | Path,
+def export_primitives(policy, normaliser, manifest_info: dict, out_dir: str | Path,
                       goal_norm=None) -> Path:
     """Write the primitive set of ``policy`` (an MCP policy) and ``normaliser`` (a RunningNorm of
     the state, or None) into ``out_dir``; returns the folder. ``manifest_info``: character,
@@ -109,33 +107,47 @@ def read_manifest(path: str | Path) -> dict:
     return manifest
 
 
-def load_primitives(path: str | Path, character: str | None = None, state_size: int | None = None,
-                    action_size: int | None = None, k: int | None = None) -> tuple[dict, dict]:
-    """(tensors, manifest) of the primitive set at ``path`` (folder, its manifest.json or
-    primitives.safetensors, or a bundled set's name). Given expectations are checked: a mismatch
-    is a ValueError naming the field; so are missing or misshapen tensors."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
+def check_primitives(path: str | Path, character: str | None = None, state_size: int | None = None,
+                     action_size: int | None = None, k: int | None = None) -> tuple[Path, dict]:
+    """(folder, manifest) of the primitive set at ``path`` (folder, its manifest.json or
+    primitives.safetensors, or a bundled set's name), checked as ``load_primitives`` reads it
+    but without loading a tensor (no torch: the service checks uploads with it). Given
+    expectations are checked: a mismatch is a ValueError naming the field; so are missing or
+    misshapen tensors."""
+    from safetensors import SafetensorError, safe_open
     folder = resolve(path)
     manifest = read_manifest(folder)
     for name, want in (("character", character), ("state_size", state_size), ("action_size", action_size), ("k", k)):
         if want is not None and manifest.get(name) != want:
             raise ValueError(f"{folder / MANIFEST}: primitive set for {name} {manifest.get(name)!r}, expected {want!r}")
     try:
-        tensors = load_file(str(folder / WEIGHTS))
+        with safe_open(str(folder / WEIGHTS), framework="numpy") as f:
+            shapes = {name: tuple(f.get_slice(name).get_shape()) for name in f.keys()}
     except (SafetensorError, OSError) as e:
         raise ValueError(f"{folder / WEIGHTS}: not a readable safetensors file ({e})") from None
-    missing = set(manifest.get("tensors", [])) - set(tensors)
+    missing = set(manifest.get("tensors", [])) - set(shapes)
     if missing:
         raise ValueError(f"{folder / WEIGHTS}: missing tensors {', '.join(sorted(missing))}")
     kk, S, A = manifest["k"], manifest["state_size"], manifest["action_size"]
     expected = {"primitive_encoder.0.weight": (512, S), "primitive_hidden": (kk, 256, 256),
                 "primitive_heads": (kk, 256, 2 * A)}
     for name, shape in expected.items():
-        if name not in tensors or tuple(tensors[name].shape) != shape:
-            got = tuple(tensors[name].shape) if name in tensors else "missing"
+        if shapes.get(name) != shape:
+            got = shapes[name] if name in shapes else "missing"
             raise ValueError(f"{folder / WEIGHTS}: tensor {name} is {got}, the manifest's sizes need {shape}")
-    return tensors, manifest
+    return folder, manifest
+
+
+def load_primitives(path: str | Path, character: str | None = None, state_size: int | None = None,
+                    action_size: int | None = None, k: int | None = None) -> tuple[dict, dict]:
+    """(tensors, manifest) of the primitive set at ``path``, checked by ``check_primitives``."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+    folder, manifest = check_primitives(path, character, state_size, action_size, k)
+    try:
+        return load_file(str(folder / WEIGHTS)), manifest
+    except (SafetensorError, OSError) as e:
+        raise ValueError(f"{folder / WEIGHTS}: not a readable safetensors file ({e})") from None
 
 
 def load_pretrain_gating(path: str | Path) -> dict:
@@ -165,7 +177,7 @@ def mcp_policy(sizes: dict, goal_size: int, primitives: dict, gating: dict | Non
     ``primitives`` (an identity one if none). Tensors that do not fit are a ValueError naming
     ``where``."""
     from . import policies
-    from .ppo import RunningNorm
+    from .normalizers import RunningNorm
     policy = policies.MCPPolicy(sizes["state_size"], goal_size, sizes["action_size"], k=sizes["k"])
     own = {k: v for k, v in primitives.items() if k.startswith("primitive_")}
     if gating:

@@ -11,12 +11,10 @@ normaliser ``goal_norm.*``), ``primitives.safetensors`` in mode gating+primitive
 primitives and the state normaliser), and ``manifest.json`` (task, character, mode, sizes, the
 primitive set it was trained over with its SHA-256, the budget, the final metrics).
 
-``validate_request`` checks a request without building anything heavy and raises ``FieldError``
-naming the offending field: the CLI and the job service report it as such.
+``transfer_request.validate_request`` checks a request first, without building anything heavy.
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -26,99 +24,23 @@ import torch
 
 from primo.files import atomic_write_bytes, atomic_write_text
 
+from imitation.envs import tasks
+
 from . import primitive_set as psets
-from . import tasks
+from .checkpoints import read_checkpoint
 from .evaluate import deterministic_actor, evaluate, random_actor
-from .ppo import CHECKPOINT, PPOConfig, RunningNorm, load_preset, read_checkpoint, run_ppo
+from .normalizers import RunningNorm
+from .ppo import run_ppo
+from .transfer_request import DEFAULT_PRESET, MODES, FieldError, transfer_config, validate_request  # noqa: F401
+from .run_folder import GATING_MANIFEST, GATING_PRIMITIVES, GATING_WEIGHTS, RunFolder
 
-MODES = ("gating", "gating+primitives")
-DEFAULT_PRESET = "fast_transfer"
-ARTIFACT, GATING_WEIGHTS, MANIFEST = "gating", "gating.safetensors", "manifest.json"
 GATING_FORMAT = 1
-#: PPOConfig fields a request may not override: the policy is fixed by the primitive set.
-FIXED_FIELDS = ("policy", "policy_options", "budget", "seed")
-
-
-class FieldError(ValueError):
-    """A bad request field: ``field`` (e.g. "task", "overrides.policy_lr") and ``message``."""
-
-    def __init__(self, field: str, message: str):
-        super().__init__(f"{field}: {message}")
-        self.field, self.message = field, message
-
-
-def transfer_config(preset: str, overrides: dict | None, budget: int, seed: int, k: int) -> PPOConfig:
-    """The PPO config of a transfer run: the preset, then the overrides (PPOConfig fields but
-    the fixed ones), then budget, seed and the set's k. Errors are FieldErrors."""
-    try:
-        config = load_preset(preset)
-    except (ValueError, OSError) as e:
-        raise FieldError("preset", str(e)) from None
-    fields = {f.name: f for f in dataclasses.fields(PPOConfig)}
-    if not isinstance(overrides or {}, dict):
-        raise FieldError("overrides", "must be an object of PPO settings")
-    for key, value in (overrides or {}).items():
-        if key not in fields or key in FIXED_FIELDS:
-            allowed = ", ".join(n for n in fields if n not in FIXED_FIELDS)
-            raise FieldError(f"overrides.{key}", f"unknown or fixed setting; allowed: {allowed}")
-        default = getattr(config, key)
-        converted = _as_type_of(default, value)
-        if converted is None:
-            raise FieldError(f"overrides.{key}", f"expected a {type(default).__name__}, got {value!r}")
-        config = dataclasses.replace(config, **{key: converted})
-    config = dataclasses.replace(config, budget=budget, seed=seed, policy="mcp", policy_options={"k": k})
-    try:
-        return config.validate()
-    except ValueError as e:
-        name = str(e).split()[0]
-        raise FieldError(f"overrides.{name}" if name in fields else "overrides", str(e)) from None
-
-
-def _as_type_of(default, value):
-    """``value`` as the type of ``default`` (bool, int, float or str; a whole float is an int),
-    or None where it is not one."""
-    if isinstance(default, bool) or isinstance(value, bool):
-        return value if type(value) is type(default) else None
-    if isinstance(default, str) or isinstance(value, str):
-        return value if isinstance(default, str) and isinstance(value, str) else None
-    if not isinstance(value, (int, float)):
-        return None
-    if isinstance(default, int):
-        return int(value) if float(value).is_integer() else None
-    return float(value)
-
-
-def validate_request(task: str, primitive_set: str | Path, mode: str = "gating", budget: int = 1,
-                     preset: str = DEFAULT_PRESET, overrides: dict | None = None, seed: int = 0) -> dict:
-    """Check a transfer request; returns the primitive set's manifest (with ``path`` added).
-    Raises FieldError for an unknown task or mode, a budget below 1, a primitive set that does
-    not exist or was made for a character the task does not have, an unknown preset or override."""
-    transfer_tasks = tasks.names(transfer=True)
-    if task not in transfer_tasks:
-        raise FieldError("task", f"unknown transfer task {task!r}; known: {', '.join(transfer_tasks)}")
-    if mode not in MODES:
-        raise FieldError("mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
-    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
-        raise FieldError("budget", f"must be a whole number of environment steps >= 1, got {budget!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise FieldError("seed", f"must be an integer, got {seed!r}")
-    try:
-        folder = psets.resolve(primitive_set)
-        manifest = psets.read_manifest(folder)
-    except (ValueError, OSError) as e:
-        raise FieldError("primitive_set", str(e)) from None
-    characters = tasks.get(task).characters
-    if manifest["character"] not in characters:
-        raise FieldError("primitive_set", f"the set is for the {manifest['character']}; task {task!r} is for "
-                                          f"{', '.join(characters)}")
-    transfer_config(preset, overrides, budget, seed, manifest["k"])
-    return {**manifest, "path": str(folder)}
 
 
 def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *, mode: str = "gating",
                    budget: int, seed: int = 0, preset: str = DEFAULT_PRESET, overrides: dict | None = None,
                    resume: bool = False, progress: bool = False,
-                   on_iteration: Callable[[dict], bool | None] | None = None) -> dict:
+                   on_iteration: Callable[[dict], bool | None] | None = None, backend: str = "native") -> dict:
     """Train a gating network for ``task`` over the primitive set (folder or bundled name) for
     ``budget`` environment steps into ``out_dir`` (checkpoint.safetensors, metrics.csv,
     learning_curve.png, tensorboard/, and on success the artifact ``gating/``). ``on_iteration``
@@ -127,15 +49,16 @@ def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *,
     manifest = validate_request(task, primitive_set, mode, budget, preset, overrides, seed)
     folder = Path(manifest["path"])
     cfg = transfer_config(preset, overrides, budget, seed, manifest["k"])
-    out = Path(out_dir)
+    run_folder = RunFolder(out_dir)
+    checkpoint = run_folder.checkpoint
     meta = {"character": manifest["character"], "task": task, "mode": mode,
             "primitive_set": str(folder), "primitive_set_sha256": weights_sha256(folder)}
-    if resume and (out / CHECKPOINT).exists():
-        _, saved = read_checkpoint(out / CHECKPOINT)
+    if resume and checkpoint.exists():
+        _, saved = read_checkpoint(checkpoint)
         for key in ("mode", "primitive_set_sha256"):
             if saved.get(key) != meta[key]:
-                raise ValueError(f"{out / CHECKPOINT}: {key} is {saved.get(key)!r} in the checkpoint, {meta[key]!r} now")
-    env = tasks.make(task, manifest["character"], cfg.num_envs, seed)
+                raise ValueError(f"{checkpoint}: {key} is {saved.get(key)!r} in the checkpoint, {meta[key]!r} now")
+    env = tasks.make(task, manifest["character"], cfg.num_envs, seed, backend=backend)
     if env.state_size != manifest["state_size"] or env.action_size != manifest["action_size"]:
         raise FieldError("primitive_set", f"the set's state/action sizes ({manifest['state_size']}, "
                                           f"{manifest['action_size']}) are not the task's ({env.state_size}, "
@@ -148,20 +71,20 @@ def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *,
                 p.requires_grad_(False)
     goal_norm = RunningNorm(env.goal_size, cfg.obs_clip)
     report = None if on_iteration is None else (lambda row: on_iteration(task_figures(row)))
-    run = run_ppo(env, policy, cfg, out, state_norm=state_norm, goal_norm=goal_norm, meta=meta, resume=resume,
+    run = run_ppo(env, policy, cfg, run_folder.path, state_norm=state_norm, goal_norm=goal_norm, meta=meta, resume=resume,
                   progress=progress, update_state_norm=False, on_iteration=report)
     final = task_figures(run["rows"][-1]) if run["rows"] else {}
     artifact = None
     if not run["stopped"]:
-        artifact = export_gating(policy, goal_norm, state_norm, out / ARTIFACT, {
+        artifact = export_gating(policy, goal_norm, state_norm, run_folder.gating, {
             "task": task, "character": manifest["character"], "mode": mode, "k": manifest["k"],
             "state_size": env.state_size, "goal_size": env.goal_size, "action_size": env.action_size,
             "primitive_set": {"path": str(folder), "name": folder.name, "sha256": meta["primitive_set_sha256"]},
             "budget": budget, "samples": run["samples"], "seed": seed, "preset": preset,
             "overrides": overrides or {}, "final_metrics": final})
     return {"samples": run["samples"], "reward": final.get("reward"), "episode_length": final.get("episode_length"),
-            "stopped": run["stopped"], "checkpoint": str(out / CHECKPOINT), "metrics": str(out / "metrics.csv"),
-            "learning_curve": str(out / "learning_curve.png"), "artifact": str(artifact) if artifact else None}
+            "stopped": run["stopped"], "checkpoint": str(checkpoint), "metrics": str(run_folder.metrics),
+            "learning_curve": str(run_folder.learning_curve), "artifact": str(artifact) if artifact else None}
 
 
 def task_figures(row: dict) -> dict:
@@ -190,11 +113,11 @@ def export_gating(policy, goal_norm: RunningNorm, state_norm: RunningNorm, out: 
     if info["mode"] == "gating+primitives":
         tuned = {n: p.detach().clone().contiguous() for n, p in params.items() if n.startswith("primitive_")}
         tuned.update({f"state_norm.{k}": v.clone() for k, v in state_norm.state_dict().items()})
-        atomic_write_bytes(out / psets.WEIGHTS, save(tuned))
-        files["primitives"] = psets.WEIGHTS
+        atomic_write_bytes(out / GATING_PRIMITIVES, save(tuned))
+        files["primitives"] = GATING_PRIMITIVES
     atomic_write_bytes(out / GATING_WEIGHTS, save(gating, metadata={"format_version": str(GATING_FORMAT)}))
     manifest = {"format": "primo.gating", "format_version": GATING_FORMAT, **info, "files": files}
-    atomic_write_text(out / MANIFEST, json.dumps(psets.json_safe(manifest), indent=2) + "\n")
+    atomic_write_text(out / GATING_MANIFEST, json.dumps(psets.json_safe(manifest), indent=2) + "\n")
     return out
 
 
@@ -205,7 +128,7 @@ def load_gating(artifact: str | Path, primitive_set: str | Path | None = None):
     weights must hash to the manifest's SHA-256."""
     from safetensors.torch import load_file
     folder = Path(artifact)
-    manifest_path = folder / MANIFEST
+    manifest_path = folder / GATING_MANIFEST
     try:
         manifest = json.loads(manifest_path.read_text())
     except (OSError, json.JSONDecodeError) as e:
@@ -214,7 +137,7 @@ def load_gating(artifact: str | Path, primitive_set: str | Path | None = None):
         raise ValueError(f"{manifest_path}: not a primo gating artifact of format {GATING_FORMAT}")
     gating = load_file(str(folder / GATING_WEIGHTS))
     if manifest["files"].get("primitives"):
-        tuned = load_file(str(folder / psets.WEIGHTS))
+        tuned = load_file(str(folder / GATING_PRIMITIVES))
         policy, state_norm = psets.mcp_policy(manifest, manifest["goal_size"], tuned, gating, where=str(folder))
     else:
         wanted = manifest["primitive_set"]

@@ -111,28 +111,25 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_eval(args) -> int:
-    from imitation.evaluate import evaluate, load_primitive_set, load_run, random_actor, track_clips
-    from imitation.ppo import make_pretrain_env
+    from imitation.envs import tasks
+    from imitation.learning.evaluate import evaluate, load_primitive_set, load_run, random_actor, track_clips
 
     if args.episodes < 1 or args.num_envs < 1:
         raise ValueError("--episodes and --num-envs must be at least 1")
     if args.primitive_set is not None and args.gating is None:
         raise ValueError("--primitive-set goes with --gating (a set to evaluate on its own is --primitives SET)")
+    clips = clip_files(args.clips) if args.clips else []
     if args.gating is not None:
-        from imitation import tasks
-        from imitation.transfer import load_gating, per_step_in_unit_range
+        from imitation.learning.transfer import load_gating, per_step_in_unit_range
         if args.clips or args.per_clip:
             raise ValueError("--clips and --per-clip are for imitation; a gating network plays its transfer task")
         source = args.gating
         act, meta = load_gating(args.gating, args.primitive_set)
-        task = meta["task"]
-        make_env = lambda: tasks.make(task, meta["character"], args.num_envs, args.seed)  # noqa: E731
     else:
         source = args.run_dir if args.run_dir is not None else args.primitives
         act, meta = load_run(args.run_dir) if args.run_dir is not None else load_primitive_set(args.primitives)
-        task = "direction" if meta["character"] == "ant" else "imitation"
-        clips = clip_files(args.clips) if args.clips else []
-        make_env = lambda: make_pretrain_env(meta["character"], clips, args.num_envs, args.seed)  # noqa: E731
+    task = meta.get("task") or tasks.pretraining_task(meta["character"])
+    make_env = lambda n=args.num_envs: tasks.make(task, meta["character"], n, args.seed, clips=clips)  # noqa: E731
     character = args.character or meta["character"]
     if character != meta["character"]:
         raise ValueError(f"{source} was trained on the {meta['character']}, not the {character}")
@@ -144,8 +141,8 @@ def run_eval(args) -> int:
         report[name] = evaluate(env, actor_of(env), args.episodes, record=bool(args.render) and name == "policy")
         if args.gating is not None:
             report[name] = per_step_in_unit_range(report[name])
-        if args.per_clip and task == "imitation":
-            per_clip_env = make_pretrain_env(character, clips, len(env.ref.names), args.seed)
+        if args.per_clip and tasks.get(task).clips:
+            per_clip_env = make_env(len(env.ref.names))
             report[name]["clips"] = track_clips(per_clip_env, actor_of(per_clip_env))
     qpos = report["policy"].pop("qpos", None)
     if args.render:
@@ -165,7 +162,7 @@ def run_eval(args) -> int:
         figures = [f"{r['terms'][k]:.3f}" for k in names] + [f"{r['diagnostics'][k]:.3f}" for k in extra]
         print(f"{name:<8}{r['mean_reward_per_step']:>12.3f}{r['mean_episode_length']:>12.1f}{r['fall_rate']:>10.2f}  "
               f"{', '.join(figures)}")
-    if args.per_clip and task == "imitation":
+    if args.per_clip and tasks.get(task).clips:
         print("per clip, from its first frame (seconds tracked / clip length; * fell):")
         for mine, theirs in zip(report["policy"]["clips"], report["random"]["clips"]):
             mark = lambda c: f"{c['seconds']:.1f}{'*' if c['fell'] else ''}"  # noqa: E731
@@ -177,13 +174,14 @@ def run_eval(args) -> int:
 
 
 def run_pretrain(args) -> int:
-    from imitation.ppo import preset_from_argument, train
+    from imitation.learning.config import preset_from_argument
+    from imitation.learning.pretrain import pretrain
     config = preset_from_argument(args.preset)
     overrides = {k: v for k, v in (("budget", args.budget), ("seed", args.seed), ("num_envs", args.num_envs),
                                    ("steps_per_env", args.steps_per_env)) if v is not None}
     config = dataclasses.replace(config, **overrides).validate()
     clips = clip_files(args.clips) if args.clips else []
-    result = train(args.character, clips, config, args.out, resume=args.resume, progress=not args.no_progress)
+    result = pretrain(args.character, clips, config, args.out, resume=args.resume, progress=not args.no_progress)
     if args.json:
         print(json.dumps(result, default=str))
         return 0

@@ -1,0 +1,92 @@
+"""What the tasks that move an object to a target share (carry: a box onto a table; dribble: a
+ball to a point on the ground): ``DeliveryEnv``, a ``TransferEnv`` whose reward is the paper's
+weighted sum of ``delivery_terms`` (the centre of mass to the object and near it, the object to
+the target and at it).
+
+A delivery task adds its object to the scene and names it (``_object``, a body id), and says
+where the object must go (``_delivery_target``, (N, K) world frame).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .transfer_env import TransferConfig, TransferEnv
+
+TERMS = ("r_cv", "r_cp", "r_bv", "r_bp")
+
+
+@dataclass(frozen=True)
+class DeliveryConfig(TransferConfig):
+    """``TransferConfig``'s fields (episode_seconds 30 s: to walk up to 10 m to the object and
+    10 m on with it), and: target_speed (m/s) and near (m) of ``delivery_terms``; weights of
+    (r_cv, r_cp, r_bv, r_bp); scales: their exponents' constants (m^-2 or (m/s)^-2)."""
+
+    episode_seconds: float = 30.0
+    target_speed: float = 1.0
+    near: float = 0.5
+    weights: tuple[float, float, float, float] = (0.25, 0.25, 0.25, 0.25)
+    scales: tuple[float, float, float, float] = (1.5, 0.5, 1.0, 0.5)
+
+
+class DeliveryEnv(TransferEnv):
+    """``TransferEnv`` rewarded for moving body ``_object`` to ``_delivery_target()``."""
+
+    Config = DeliveryConfig
+    _object: int  # body id of the object, set by the task's constructor
+
+    def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
+                 config: DeliveryConfig | None = None, *, backend: str = "native"):
+        self._object_before = np.zeros((num_envs, 2))
+        super().__init__(character, num_envs, seed, config, backend=backend)
+
+    def _delivery_target(self) -> np.ndarray:
+        """(N, K) where each object must go, world frame (K = 3 a point, 2 a point on the ground)."""
+        raise NotImplementedError
+
+    def _before_step(self) -> None:
+        self._object_before[:] = self.sim.xpos[:, self._object, :2]
+
+    def _reward_terms(self, com_velocity: np.ndarray) -> dict[str, np.ndarray]:
+        cfg = self.config
+        obj = self.sim.xpos[:, self._object]
+        terms = delivery_terms(self.com(), com_velocity, obj, (obj[:, :2] - self._object_before) / self.sim.dt,
+                               self._delivery_target(), cfg.target_speed, cfg.near, cfg.scales)
+        terms["reward"] = sum(w * terms[k] for w, k in zip(cfg.weights, TERMS))
+        return terms
+
+
+def delivery_terms(com: np.ndarray, com_velocity: np.ndarray, obj: np.ndarray, obj_velocity: np.ndarray,
+                   target: np.ndarray, target_speed: float, near: float,
+                   scales: tuple[float, float, float, float]) -> dict[str, np.ndarray]:
+    """The MCP terms of moving an object (the carry task's box, the dribble task's ball) to a
+    target, each (N,) in [0, 1]; ``scales`` (c_cv, c_cp, c_bv, c_bp):
+
+        r_cv = exp(-c_cv max(0, v^ - u_o . v_com)^2)  the character goes to the object at v^
+        r_cp = exp(-c_cp ||x_o - x_com||^2)           and is near it
+        r_bv = exp(-c_bv max(0, v^ - u_t . v_o)^2)    the object goes to the target at v^
+        r_bp = exp(-c_bp ||x_t - x_o||^2)             and is at it
+
+    com (N, 3) and com_velocity (N, 2) the character's centre of mass; obj (N, 3) and
+    obj_velocity (N, 2) the object's position and horizontal velocity; target (N, K): where the
+    object must go, compared with obj[:, :K] in r_bp (K = 3 for a box on a table, 2 for a ball
+    on the ground). u_o, u_t: horizontal unit directions from the centre of mass to the object
+    and from the object to the target; metres, m/s. Only reaching the object and the target
+    counts beyond ``near`` (m, horizontally): within it r_cv, r_bv are 1, since there is no
+    farther to go (a character standing on the target with the ball would otherwise be paid to
+    push it away)."""
+    c_cv, c_cp, c_bv, c_bp = scales
+
+    def towards(offset: np.ndarray, velocity: np.ndarray, scale: float) -> np.ndarray:
+        distance = np.linalg.norm(offset, axis=1)
+        speed = (offset * velocity).sum(axis=1) / np.maximum(distance, 1e-9)
+        return np.where(distance < near, 1.0, np.exp(-scale * np.square(np.maximum(0.0, target_speed - speed))))
+
+    to_obj = obj[:, :2] - com[:, :2]
+    to_target = target[:, :2] - obj[:, :2]
+    K = target.shape[1]
+    return {"r_cv": towards(to_obj, com_velocity, c_cv),
+            "r_cp": np.exp(-c_cp * np.square(to_obj).sum(axis=1)),
+            "r_bv": towards(to_target, obj_velocity, c_bv),
+            "r_bp": np.exp(-c_bp * np.square(target - obj[:, :K]).sum(axis=1))}

@@ -1,0 +1,116 @@
+"""The seam between the batch envs and the physics: N simulations of one character (and a task's
+scene), stepped one control step a call, behind ``PhysicsBackend``.
+
+A backend is chosen by name (``backend="native"``, the default: ``sim.Simulation`` on
+``mujoco.batch.Batch``). Adding one (e.g. MuJoCo Warp) is one module whose class implements
+``PhysicsBackend`` plus one line in ``BACKENDS``; the task envs reach the physics only through
+this interface. Entries are "module:Class" strings, so naming the backends imports no physics.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+
+from .tasks import load
+
+#: name -> "module:Class" of a class implementing ``PhysicsBackend``.
+BACKENDS: dict[str, str] = {
+    "native": "imitation.envs.sim:Simulation",
+}
+
+
+@dataclass
+class StepErrors:
+    """Simulations that failed during a call: ids (k,), and each one's message."""
+
+    ids: np.ndarray
+    messages: list[str]
+
+    @classmethod
+    def none(cls) -> "StepErrors":
+        return cls(np.zeros(0, dtype=np.int64), [])
+
+
+class PhysicsBackend(Protocol):
+    """``num_envs`` simulations of ``character`` at ``physics_hz``, controlled at ``control_hz``
+    (``substeps`` physics steps per control step, ``dt`` s per control step).
+
+    Live arrays (N, ...) of the simulations' state, current after each call: ``qpos``, ``qvel``,
+    ``ctrl`` (writable), ``xpos``, ``xquat`` (N, nbody, ...), ``cvel``, ``subtree_com``,
+    ``sensordata``. ``data(name)``: any other per-simulation field of ``mjData`` by name (e.g.
+    ``cfrc_ext``, ``mocap_pos``, ``eq_active``, ``geom_xpos``), live and writable where MuJoCo
+    lets one write it; ``model_field(name)``: a per-simulation copy of a field of ``mjModel``
+    (e.g. ``eq_data``), writable, (N, ...).
+    """
+
+    character: object  # motion.characters.Character of the compiled model (with the task's scene)
+    model: object  # mujoco.MjModel
+    num_envs: int
+    substeps: int
+    physics_hz: float
+    control_hz: float
+    qpos: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray
+    xpos: np.ndarray
+    xquat: np.ndarray
+    cvel: np.ndarray
+    subtree_com: np.ndarray
+    sensordata: np.ndarray
+
+    @property
+    def dt(self) -> float: ...
+
+    def step(self, ctrl: np.ndarray) -> StepErrors:
+        """Apply PD targets ``ctrl`` (N, nu) rad and advance one control step; simulations that
+        failed (an error, or a blow-up the engine reset) are returned for the caller to reset."""
+
+    def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, forward: bool = True) -> StepErrors:
+        """Put simulations ``ids`` (k,) in state (qpos (k, nq), qvel (k, nv)); with ``forward``
+        compute their kinematics (without, they stay stale until the next ``step``)."""
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Everything the next step depends on, as named arrays."""
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        """Return to a ``snapshot``: the next step continues exactly as it would have."""
+
+    def body_velocities(self, ids=slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """World linear velocity at each body's origin and angular velocity, (k, nbody, 3) each."""
+
+    def ground_contact(self) -> np.ndarray:
+        """(N,) whether any body of the character that is not a foot touches the ground."""
+
+    def data(self, name: str) -> np.ndarray: ...
+
+    def model_field(self, name: str) -> np.ndarray: ...
+
+
+def backend_names() -> list[str]:
+    return sorted(BACKENDS)
+
+
+def make_physics(backend: str, character: str, num_envs: int, physics_hz: float, control_hz: float,
+                 nthread: int = 0, edit: Callable | None = None) -> PhysicsBackend:
+    """``num_envs`` simulations of ``character`` on the backend called ``backend``; ``edit``
+    (an MjSpec edit) adds a task's scene. An unknown backend is a ValueError naming the known ones."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown physics backend {backend!r}; known: {', '.join(backend_names())}")
+    return load(BACKENDS[backend])(character, num_envs, physics_hz, control_hz, nthread=nthread, edit=edit)
+
+
+def spatial_to_body_velocity(cvel: np.ndarray, xpos: np.ndarray, subtree_com: np.ndarray,
+                             root_of_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(..., nbody, 3) linear velocity at each body origin and angular velocity, world frame,
+    from ``cvel`` (..., nbody, 6) taken at ``subtree_com`` of each body's tree root."""
+    ang = np.array(cvel[..., :3])  # a copy: bound batch fields are read-only views
+    r = xpos - subtree_com[..., root_of_body, :]
+    lin = np.array(cvel[..., 3:])
+    # lin + ang x r, written out (np.cross costs more than the arithmetic on small arrays)
+    wx, wy, wz = ang[..., 0], ang[..., 1], ang[..., 2]
+    lin[..., 0] += wy * r[..., 2] - wz * r[..., 1]
+    lin[..., 1] += wz * r[..., 0] - wx * r[..., 2]
+    lin[..., 2] += wx * r[..., 1] - wy * r[..., 0]
+    return lin, ang

@@ -1,0 +1,62 @@
+"""Pre-training: PPO (``ppo.run_ppo``) of MCP (or a baseline policy) on a character's
+pre-training task (imitation of a clip corpus; the Ant's direction task), then the MCP
+primitives exported into the run folder's ``primitives/`` (``primitive_set``).
+"""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Callable
+
+import torch
+
+from imitation.envs import tasks
+
+from . import policies
+from .config import PPOConfig
+from .normalizers import RunningNorm
+from .ppo import run_ppo
+from .primitive_set import export_primitives
+from .run_folder import RunFolder
+
+
+def file_hashes(clips: list) -> list[dict]:
+    out = []
+    for c in clips:
+        p = Path(c)
+        out.append({"file": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest()})
+    return out
+
+
+def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path, resume: bool = False,
+             progress: bool = True, env_config=None, on_iteration: Callable[[dict], bool | None] | None = None,
+             backend: str = "native") -> dict:
+    """Pre-train ``config.policy`` on ``character`` for ``config.budget`` samples on the
+    character's pre-training task (``tasks.pretraining_task``: imitation of ``clips``; the
+    direction task for the Ant, without clips), ``env_config`` that task's config (None: its
+    default). Writes into the run folder ``out_dir`` (``RunFolder``: checkpoint, metrics,
+    learning curve, tensorboard/) and, for MCP, the primitive set ``primitives/`` with the
+    pre-training gating network beside it. Returns the final metrics row plus paths."""
+    cfg = config.validate()
+    run_folder = RunFolder(out_dir)
+    task = tasks.pretraining_task(character)
+    env = tasks.make(task, character, cfg.num_envs, cfg.seed, clips=clips, config=env_config, backend=backend)
+    torch.manual_seed(cfg.seed)
+    policy = policies.build(cfg.policy, env.state_size, env.goal_size, env.action_size, **cfg.policy_options)
+    state_norm = RunningNorm(env.state_size, cfg.obs_clip)
+    goal_norm = RunningNorm(env.goal_size, cfg.obs_clip)
+    run = run_ppo(env, policy, cfg, run_folder.path, state_norm=state_norm, goal_norm=goal_norm,
+                  meta={"character": character, "task": task, "clips": [str(c) for c in clips]},
+                  resume=resume, progress=progress, on_iteration=on_iteration)
+    final = run["rows"][-1] if run["rows"] else {}
+    info = {"character": character, "task": task, "policy": cfg.policy,
+            "k": cfg.policy_options.get("k") if cfg.policy == "mcp" else None,
+            "state_size": env.state_size, "goal_size": env.goal_size, "action_size": env.action_size,
+            "clips": file_hashes([c for c in clips if isinstance(c, (str, Path))]),
+            "budget": cfg.budget, "samples": run["samples"], "final_metrics": final}
+    exported = None
+    if cfg.policy == "mcp" and not run["stopped"]:
+        exported = export_primitives(policy, state_norm, info, run_folder.primitives, goal_norm=goal_norm)
+    return {**final, "samples": run["samples"], "iteration": run["iteration"], "stopped": run["stopped"],
+            "checkpoint": str(run_folder.checkpoint), "metrics": str(run_folder.metrics),
+            "learning_curve": str(run_folder.learning_curve), "primitives": str(exported) if exported else None}
