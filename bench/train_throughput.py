@@ -33,8 +33,9 @@ from mujoco import batch  # noqa: E402
 
 import imitation.envs.imitation_env as imitation_env  # noqa: E402
 import imitation.envs.sim as sim_module  # noqa: E402
-from imitation.learning.config import preset_from_argument
+from imitation.learning.config import preset_from_argument  # noqa: E402
 from imitation.learning.pretrain import pretrain  # noqa: E402
+from imitation.learning.run_folder import RunFolder  # noqa: E402
 
 CORPUS = sorted((REPO_ROOT / "data_fixtures" / "humanoid").glob("*.json"))
 TARGET = 3000.0
@@ -97,7 +98,7 @@ def main() -> int:
             start = time.perf_counter()
             pretrain("humanoid", CORPUS, cfg, out, progress=False)
             wall = time.perf_counter() - start
-            rows = list(csv.DictReader(open(Path(out) / "metrics.csv")))
+            rows = list(csv.DictReader(open(RunFolder(out).metrics)))
     finally:
         physics.restore()
         env_step.restore()

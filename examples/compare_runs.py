@@ -17,6 +17,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from imitation.learning.run_folder import RunFolder  # noqa: E402
 from imitation.learning.runlog import read_metrics  # noqa: E402
 from primo.commands.train_commands import parse_samples  # noqa: E402
 from primo.files import atomic_write_bytes  # noqa: E402
@@ -37,9 +38,9 @@ def main() -> int:
     from matplotlib import pyplot as plt
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
     for run, label in zip(args.runs, labels):
-        rows = read_metrics(run / "metrics.csv")
+        rows = read_metrics(RunFolder(run).metrics)
         if not rows:
-            raise SystemExit(f"compare_runs: {run / 'metrics.csv'}: no rows")
+            raise SystemExit(f"compare_runs: {RunFolder(run).metrics}: no rows")
         rows = [r for r in rows if args.max_samples is None or r["samples"] <= args.max_samples]
         samples = [r["samples"] for r in rows]
         batch = [b - a for a, b in zip([0] + samples[:-1], samples)]

@@ -52,10 +52,6 @@ class KeyframeLayout:
         return Skeleton(self.joint_names, np.array(self.parents), np.array(self.offsets), channels)
 
 
-def _mirror_z(offsets):
-    return tuple((x, y, -z) for x, y, z in offsets)
-
-
 # DeepMimic's humanoid (data/characters/humanoid3d.txt): 15 joints, 44 numbers a frame, y-up.
 _RIGHT_LEG = (("right_hip", 0, "spherical", (0.0, 0.0, 0.084887)),
               ("right_knee", 3, "revolute", (0.0, -0.421546, 0.0)),

@@ -12,7 +12,6 @@ from . import quaternion as quat
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 CHANNEL_NAMES = POSITION_CHANNELS + ROTATION_CHANNELS
-AXES = "xyz"
 
 
 @dataclass(eq=False)

@@ -123,16 +123,6 @@ class Client:
         params = {k: v for k, v in (("status", status), ("cursor", cursor), ("limit", limit)) if v is not None}
         return self._request("GET", "/v1/jobs", params=params).json()
 
-    def iter_jobs(self, status: str | None = None) -> Iterator[dict]:
-        """Every job, page after page."""
-        cursor = None
-        while True:
-            page = self.jobs(status, cursor, 200)
-            yield from page["items"]
-            cursor = page["next_cursor"]
-            if cursor is None:
-                return
-
     def job(self, job_id: str) -> dict:
         return self._request("GET", f"/v1/jobs/{_segment(job_id)}").json()
 
