@@ -71,6 +71,8 @@ def transfer_config(preset: str, overrides: dict | None, budget: int, seed: int,
         return config.validate()
     except ValueError as e:
         name = str(e).split()[0]
+        if name in ("budget", "seed"):  # the request's own fields, not overrides
+            raise FieldError(name, str(e).removeprefix(f"{name} ")) from None
         raise FieldError(f"overrides.{name}" if name in fields else "overrides", str(e)) from None
 
 

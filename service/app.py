@@ -12,6 +12,7 @@ import contextlib
 import hashlib
 import json
 import math
+import re
 import secrets
 import shutil
 from pathlib import Path
@@ -26,8 +27,9 @@ from primo import __version__
 
 from . import primitive_sets, sse
 from .config import Settings
-from .guard import RequestGuard, error_body
-from .models import (ErrorResponse, EventList, Health, Job, JobCreate, JobList, JobStatus, LearningCurve,
+from .errors import ApiError, ErrorBoundary, error_body
+from .guard import RequestGuard
+from .models import (OVERRIDABLE, ErrorResponse, EventList, Health, Job, JobCreate, JobList, JobStatus, LearningCurve,
                      PrimitiveSet, PrimitiveSetList, TaskInfo, TaskList)
 from .store import AlreadyFinished, IdempotencyConflict, JobActive, JobStore, NotFound, QueueFull, SetInUse
 from .views import DOWNLOADS, download_path, event_view, job_view, primitive_set_summary, primitive_set_view
@@ -40,15 +42,12 @@ RETRY_AFTER_BOUNDS_S = (1, 3600)
 # A deleted job's or set's folder is renamed to this prefix first, so a half-removed folder is
 # never one's; start-up removes any left by a crash.
 DELETED_PREFIX = ".deleted-"
-ERRORS = {r: {"model": ErrorResponse} for r in (401, 404, 413, 422)}
-
-
-class ApiError(Exception):
-    """An error answer: HTTP ``status`` with an ErrorResponse body."""
-
-    def __init__(self, status: int, code: str, message: str, field: str | None = None, headers: dict | None = None):
-        super().__init__(message)
-        self.status, self.code, self.message, self.field, self.headers = status, code, message, field, headers
+ERRORS = {r: {"model": ErrorResponse} for r in (401, 404, 413, 422)} | {
+    503: {"model": ErrorResponse, "description": "the data dir cannot be used right now; see Retry-After"}}
+# SQLite's INTEGER is a signed 64-bit integer: a sequence number or cursor beyond it is no row's.
+INT64_MAX = 2 ** 63 - 1
+# A Last-Event-ID is an event's seq: ASCII digits (str.isdigit() also takes '²', which int() refuses).
+SEQ = re.compile(r"^[0-9]{1,19}$")
 
 
 def _error_response(status: int, code: str, message: str, field: str | None = None, headers=None) -> Response:
@@ -106,6 +105,7 @@ def create_app(settings: Settings) -> FastAPI:
                               "needs the API key when the server has one (PRIMO_API_KEY).")
     app.add_middleware(RequestGuard, api_key=settings.api_key, default_limit=settings.json_limit,
                        limits={("POST", "/v1/primitive-sets"): settings.upload_limit})
+    app.add_middleware(ErrorBoundary)  # added last: the outermost, so that the guard's answers get ids too
 
     @app.exception_handler(ApiError)
     async def api_error(request: Request, e: ApiError):
@@ -114,17 +114,19 @@ def create_app(settings: Settings) -> FastAPI:
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, e: RequestValidationError):
         first = e.errors()[0]
-        field = _field_of(first.get("loc", ()))
-        message = first.get("msg", "invalid")
+        loc = tuple(first.get("loc", ()))
+        field = _field_of(loc)
+        message = str(first.get("msg", "invalid")).removeprefix("Value error, ")
         if first.get("type") == "json_invalid":
             field, message = "body", f"not valid JSON ({first.get('ctx', {}).get('error', message)})"
         elif first.get("type") == "extra_forbidden":
-            message = "unknown field"
+            message = (f"unknown or fixed setting; allowed: {', '.join(OVERRIDABLE)}" if loc[1:2] == ("overrides",)
+                       else "unknown field")
         return _error_response(422, "validation_error", f"{field}: {message}", field)
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, e: StarletteHTTPException):
-        codes = {404: "not_found", 405: "method_not_allowed"}
+        codes = {400: "bad_request", 404: "not_found", 405: "method_not_allowed"}
         return _error_response(e.status_code, codes.get(e.status_code, "http_error"), str(e.detail),
                                headers=getattr(e, "headers", None))
 
@@ -207,10 +209,11 @@ def create_app(settings: Settings) -> FastAPI:
             known = ", ".join(r["id"] for r in store.list_primitive_sets()) or "none"
             raise ApiError(422, "validation_error", f"primitive_set: unknown primitive set "
                            f"{request.primitive_set!r}; registered: {known}", "primitive_set")
-        payload = {**request.model_dump(), "preset": request.preset or trainer.DEFAULT_PRESET}
+        payload = {**request.model_dump(exclude={"overrides"}), "preset": request.preset or trainer.DEFAULT_PRESET,
+                   "overrides": request.overrides.model_dump(exclude_unset=True)}
         try:
             trainer.validate_request(request.task, ps["path"], request.mode, request.budget, payload["preset"],
-                                     request.overrides, request.seed)
+                                     payload["overrides"], request.seed)
         except trainer.FieldError as e:
             raise ApiError(422, "validation_error", f"{e.field}: {e.message}", e.field) from None
         digest = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
@@ -276,7 +279,7 @@ def create_app(settings: Settings) -> FastAPI:
         return Response(status_code=204)
 
     @v1.get("/jobs/{job_id}/events", response_model=EventList, responses=ERRORS, tags=["events"])
-    def list_events(job_id: str, after: Annotated[int, Query(ge=0)] = 0,
+    def list_events(job_id: str, after: Annotated[int, Query(ge=0, le=INT64_MAX)] = 0,
                     limit: Annotated[int, Query(ge=1, le=1000)] = 100) -> EventList:
         """The job's events with seq > ``after``, in order."""
         job_row(job_id)
@@ -286,14 +289,15 @@ def create_app(settings: Settings) -> FastAPI:
     @v1.get("/jobs/{job_id}/events/stream", tags=["events"], response_class=StreamingResponse,
             responses={**ERRORS, 200: {"content": {"text/event-stream": {}},
                                        "description": "server-sent events; id is the event's seq"}})
-    def stream_events(job_id: str, after: Annotated[int, Query(ge=0)] = 0,
+    def stream_events(job_id: str, after: Annotated[int, Query(ge=0, le=INT64_MAX)] = 0,
                       last_event_id: Annotated[str | None, Header()] = None) -> StreamingResponse:
         """Follow the job's events live (server-sent events) until its terminal event. A
         reconnecting client's ``Last-Event-ID`` (or ``?after=SEQ``) resumes after that event."""
         job_row(job_id)
         if last_event_id is not None:
-            if not last_event_id.strip().isdigit():
-                raise ApiError(422, "validation_error", "Last-Event-ID: not an event sequence number", "Last-Event-ID")
+            if not SEQ.match(last_event_id.strip()) or int(last_event_id) > INT64_MAX:
+                raise ApiError(422, "validation_error", "Last-Event-ID: not an event sequence number (0 to "
+                               f"{INT64_MAX})", "Last-Event-ID")
             after = int(last_event_id)
         return StreamingResponse(sse.job_events(store, job_id, after), media_type="text/event-stream",
                                  headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

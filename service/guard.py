@@ -7,16 +7,15 @@ without a Content-Length (chunked) is read here up to the limit and handed on as
 from __future__ import annotations
 
 import hmac
+import re
 
-from .models import ErrorDetail, ErrorResponse
+from .errors import error_body
 
 # A refused body up to this size is read and dropped before the 413 (see _drain); a larger one
 # is answered at once and the connection closed.
 DRAIN_LIMIT = 256 * 2 ** 20
-
-
-def error_body(code: str, message: str, field: str | None = None) -> bytes:
-    return ErrorResponse(error=ErrorDetail(code=code, message=message, field=field)).model_dump_json().encode()
+# ASCII digits only: str.isdigit() also takes '²' and other digits int() refuses.
+_LENGTH = re.compile(r"^[0-9]{1,19}$")
 
 
 class RequestGuard:
@@ -39,7 +38,7 @@ class RequestGuard:
         limit = self.limits.get((scope["method"], scope["path"].rstrip("/")), self.default_limit)
         length = headers.get("content-length")
         if length is not None:
-            if not length.isdigit():
+            if not _LENGTH.match(length.strip()):
                 return await _reply(send, 400, error_body("bad_request", "Content-Length is not a number"))
             if int(length) > limit:
                 if int(length) <= DRAIN_LIMIT:

@@ -2,16 +2,104 @@
 gets back. Field descriptions are the API's reference documentation."""
 from __future__ import annotations
 
+import dataclasses
+import math
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainValidator, StrictBool, WithJsonSchema, \
+    create_model
+
+from imitation.ppo import PPOConfig
+from imitation.transfer import FIXED_FIELDS
 
 JobStatus = Literal["queued", "running", "cancelling", "succeeded", "failed", "cancelled"]
 TERMINAL: tuple[str, ...] = ("succeeded", "failed", "cancelled")
 Mode = Literal["gating", "gating+primitives"]
+# Integers a JSON client reads exactly (JavaScript's doubles hold integers up to 2**53 - 1).
+JSON_SAFE_INT = 2 ** 53 - 1
+METADATA_TEXT = 1000
+
+
+def _metadata_value(value):
+    """A metadata value as given, or a ValueError: JSON scalars that every client reads back
+    exactly (no NaN or Infinity, no integer beyond +-(2**53 - 1), text up to 1000 characters)."""
+    if value is None or isinstance(value, bool):
+        return value
+    if isinstance(value, str):
+        if len(value) > METADATA_TEXT:
+            raise ValueError(f"text longer than {METADATA_TEXT} characters")
+        return value
+    if isinstance(value, int):
+        if abs(value) > JSON_SAFE_INT:
+            raise ValueError(f"integer beyond +-{JSON_SAFE_INT} (2**53 - 1), which JSON clients cannot hold "
+                             "exactly; send it as a string")
+        return value
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError("not a finite number (NaN and Infinity are not JSON)")
+        return value
+    raise ValueError("a metadata value is a string, a number, true, false or null")
+
+
 # JSON scalars only: metadata is a label for the caller, never interpreted by the service.
-MetadataValue = str | int | float | bool | None
+MetadataValue = Annotated[Any, PlainValidator(_metadata_value), WithJsonSchema(
+    {"anyOf": [{"type": "string", "maxLength": METADATA_TEXT}, {"type": "number"},
+               {"type": "integer", "minimum": -JSON_SAFE_INT, "maximum": JSON_SAFE_INT},
+               {"type": "boolean"}, {"type": "null"}]})]
+
+
+_JSON_TYPES = {bool: "a boolean", str: "a string", type(None): "null", list: "an array", dict: "an object"}
+
+
+def _json_number(value):
+    """Numbers only: JSON true/false and strings are not numbers (pydantic would take true as 1)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"must be a number, not {_JSON_TYPES.get(type(value), type(value).__name__)}")
+    return value
+
+
+def _json_integer(value):
+    """A whole number (a whole float such as 1e6 included) as an int, so that its range check
+    says what the range is; NaN, Infinity and fractions are refused."""
+    value = _json_number(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError("must be a finite number")
+        if not value.is_integer():
+            raise ValueError("must be a whole number")
+        return int(value)
+    return value
+
+
+JsonInt = Annotated[int, BeforeValidator(_json_integer)]
+JsonFloat = Annotated[float, BeforeValidator(_json_number)]
+
+
+def _bounds(name: str) -> dict:
+    """The pydantic Field bounds of PPOConfig field ``name``, from its metadata (its one home)."""
+    spec = next(f for f in dataclasses.fields(PPOConfig) if f.name == name).metadata
+    return {k: spec[k] for k in ("ge", "gt", "le", "lt") if k in spec}
+
+
+def _override(f: dataclasses.Field):
+    """(annotation, Field) of an Overrides entry for PPOConfig field ``f``."""
+    description = f"PPOConfig.{f.name}; the preset's value when absent"
+    if f.type == "bool":
+        return StrictBool, Field(None, description=description)
+    if "choices" in f.metadata:
+        return Literal[tuple(f.metadata["choices"])], Field(None, description=description)
+    return {"int": JsonInt, "float": JsonFloat}[f.type], Field(None, allow_inf_nan=False, description=description,
+                                                                 **_bounds(f.name))
+
+
+#: The preset fields a job may override, each with its type and range (PPOConfig's metadata).
+Overrides = create_model(
+    "Overrides", __config__=ConfigDict(extra="forbid"),
+    __doc__="Preset fields to override; each has PPOConfig's range, non-finite numbers and booleans as "
+            "numbers are refused, and num_envs x steps_per_env is at most 2**20.",
+    **{f.name: _override(f) for f in dataclasses.fields(PPOConfig) if f.name not in FIXED_FIELDS})
+OVERRIDABLE = tuple(Overrides.model_fields)
 
 
 class ErrorDetail(BaseModel):
@@ -38,17 +126,20 @@ class JobCreate(BaseModel):
     primitive_set: str = Field(description="id of a registered primitive set (GET /v1/primitive-sets)",
                                min_length=1, max_length=200)
     mode: Mode = Field("gating", description="train the gating network only, or fine-tune the primitives too")
-    budget: int = Field(description="environment steps to train for", gt=0)
-    seed: int = Field(0, ge=0, lt=2 ** 63, description="random seed")
+    budget: JsonInt = Field(
+        description="environment steps to train for (up to 10 billion)", **_bounds("budget"))
+    seed: JsonInt = Field(0, description="random seed", **_bounds("seed"))
     preset: str | None = Field(None, min_length=1, max_length=200,
                                description="hyperparameter preset name (default: the trainer's, fast_transfer)")
-    overrides: dict[str, Any] = Field(default_factory=dict, description="preset fields to override, e.g. num_envs")
-    metadata: dict[str, MetadataValue] = Field(default_factory=dict, max_length=64,
-                                               description="caller's labels, stored and returned as given")
+    overrides: Overrides = Field(default_factory=Overrides, description="preset fields to override, e.g. num_envs")
+    metadata: dict[Annotated[str, Field(max_length=100)], MetadataValue] = Field(
+        default_factory=dict, max_length=64, description="caller's labels (at most 64), stored and returned exactly "
+                                                         "as given")
 
 
 class JobErrorInfo(BaseModel):
-    code: str = Field(description="training_failed, invalid_request, worker_lost or internal_error")
+    code: str = Field(description="training_failed, invalid_request, worker_lost, storage_unavailable (a write "
+                                  "error that outlasted the retries) or internal_error")
     message: str
 
 

@@ -48,12 +48,12 @@ BAD_JOBS = [
     ({"task": "juggle"}, "task", "unknown transfer task 'juggle'"),
     ({"task": "holdout"}, "primitive_set", "the set is for the humanoid"),  # the Ant's task
     ({"primitive_set": "no-such-set"}, "primitive_set", "unknown primitive set 'no-such-set'"),
-    ({"budget": -5}, "budget", "greater than 0"),
-    ({"budget": 0}, "budget", "greater than 0"),
-    ({"budget": "lots"}, "budget", "integer"),
+    ({"budget": -5}, "budget", "greater than or equal to 1"),
+    ({"budget": 0}, "budget", "greater than or equal to 1"),
+    ({"budget": "lots"}, "budget", "must be a number, not a string"),
     ({"mode": "everything"}, "mode", "'gating' or 'gating+primitives'"),
     ({"overrides": {"learning_rate": 1e-3}}, "overrides.learning_rate", "unknown or fixed setting"),
-    ({"overrides": {"num_envs": 0}}, "overrides.num_envs", "num_envs"),
+    ({"overrides": {"num_envs": 0}}, "overrides.num_envs", "greater than or equal to 1"),
     ({"preset": "no_such_preset"}, "preset", "no_such_preset"),
     # A preset is a name, never a path: no file is opened, so none leaks or is taken as a config.
     ({"preset": "/etc/passwd"}, "preset", "unknown preset '/etc/passwd'; known: fast,"),
@@ -119,7 +119,7 @@ def test_bad_requests_answer_with_the_right_status_and_a_clear_message(service):
          422, "validation_error", "Last-Event-ID: not an event sequence number"),
         ("GET", "/v1/primitive-sets/nope", {}, 404, "not_found", "no primitive set 'nope'"),
         ("POST", "/v1/primitive-sets", {"content": b"not an archive"}, 422, "invalid_primitive_set",
-         "not a zip or tar archive"),
+         "not a zip, tar or tar.gz archive"),
     ]
     for method, path, kwargs, status, code, message in cases:
         r = client.request(method, path, **kwargs)
