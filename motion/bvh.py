@@ -3,11 +3,14 @@
 Reading accepts what real exporters write (any rotation order per joint, position channels on
 any joint replacing its OFFSET, 0-channel joints, End Sites, tabs, CRLF, braces on the name's
 line, frames wrapped over lines, zero frames) and rejects broken files with a
-``MotionFormatError`` naming the file and line. The motion block is parsed in C by numpy; the
-per-line Python work is one ``split`` per line, to check the layout of values.
+``MotionFormatError`` naming the file and line. The motion block, most of a file, is parsed
+in C by ``np.loadtxt``, which gives each token exactly the float64 of Python's ``float``
+(tests/test_bvh_parse_exact.py checks every real file bitwise); frames wrapped over lines and
+broken files take an exact slower pass that names the line of a bad value.
 """
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
@@ -30,7 +33,7 @@ def _number(path, tok: str, line: int, what: str) -> float:
         v = float(tok)
     except ValueError:
         raise MotionFormatError(path, f"expected a number for {what}, found {tok!r}", line=line) from None
-    if not np.isfinite(v):
+    if not math.isfinite(v):
         raise MotionFormatError(path, f"{what} is {tok!r}; values must be finite", line=line)
     return v
 
@@ -41,14 +44,16 @@ class _Tokens:
     def __init__(self, path, lines: list[str]):
         self.path = path
         self.items: list[tuple[str, int]] = []
-        self.end_line = max((i for i, t in enumerate(lines, start=1) if t.strip()), default=1)
         for i, text in enumerate(lines, start=1):
             if text.strip().upper() == "MOTION":
                 self.items.append(("MOTION", i))
                 self.end_line = i
                 break
-            for tok in text.replace("{", " { ").replace("}", " } ").split():
-                self.items.append((tok, i))
+            if "{" in text or "}" in text:
+                text = text.replace("{", " { ").replace("}", " } ")
+            self.items.extend([(tok, i) for tok in text.split()])
+        else:  # no MOTION: the file ends at its last non-blank line
+            self.end_line = max((i for i, t in enumerate(lines, start=1) if t.strip()), default=1)
         self.pos = 0
 
     def peek(self) -> tuple[str, int] | None:
@@ -177,7 +182,7 @@ def _locate_bad_token(path, lines: list[str], first_line: int) -> None:
             except ValueError:
                 raise MotionFormatError(path, f"expected a number in the motion data, found {tok!r}",
                                         line=first_line + k) from None
-            if not np.isfinite(v):
+            if not math.isfinite(v):
                 raise MotionFormatError(path, f"motion value {tok!r} is not finite", line=first_line + k)
 
 
@@ -219,6 +224,13 @@ def _check_layout(path, counts: np.ndarray, first_line: int, num_channels: int, 
 
 def parse_bvh(text: str, path: str | Path | None = None) -> Clip:
     """Parse BVH text. ``path`` is used in error messages and as the clip's name."""
+    skeleton, frame_time, values = _parse_channels(text, path)
+    return _clip_from_channels(skeleton, values, frame_time, Path(path).stem if path else "")
+
+
+def _parse_channels(text: str, path) -> tuple[Skeleton, float, np.ndarray]:
+    """The skeleton, the frame time and the motion block's (F, C) channel values, each
+    exactly the float64 that Python's ``float`` gives its token."""
     lines = text.split("\n")
     skeleton, motion_line = _parse_hierarchy(path, lines)
     k = motion_line  # 0-based index of the line after MOTION
@@ -257,8 +269,7 @@ def parse_bvh(text: str, path: str | Path | None = None) -> Clip:
         counts = np.fromiter((len(t.split()) for t in data_lines), dtype=np.int64, count=len(data_lines))
         k = int(np.searchsorted(np.cumsum(counts), bad, side="right"))
         raise MotionFormatError(path, f"motion value {values.reshape(-1)[bad]} is not finite", line=first_line + k)
-    values = values.reshape(frames, C)
-    return _clip_from_channels(skeleton, values, frame_time, Path(path).stem if path else "")
+    return skeleton, frame_time, values.reshape(frames, C)
 
 
 def _parse_values_slowly(path, data_lines: list[str], first_line: int, C: int, frames: int,
@@ -278,17 +289,27 @@ def _parse_values_slowly(path, data_lines: list[str], first_line: int, C: int, f
 def _clip_from_channels(sk: Skeleton, values: np.ndarray, frame_time: float, name: str) -> Clip:
     F, J = len(values), sk.num_joints
     col = np.cumsum([0] + [len(c) for c in sk.channels])
-    rotations = np.empty((F, J, 4))
+    # Rotation channels one row each, (R, F) half angles: every joint's trigonometry in one
+    # call, and the composition of each rotation order on contiguous rows.
+    rot_cols: list[int] = []
     by_order: dict[str, tuple[list[int], list[list[int]]]] = {}
-    for j in range(J):
-        rot_cols = [col[j] + i for i, c in enumerate(sk.channels[j]) if c in ROTATION_CHANNELS]
-        order = sk.rotation_order(j)
-        by_order.setdefault(order, ([], []))
-        by_order[order][0].append(j)
-        by_order[order][1].append(rot_cols)
-    for order, (joints, cols) in by_order.items():
-        angles = values[:, np.array(cols, dtype=np.int64).reshape(len(joints), len(order))]
-        rotations[:, joints] = quat.from_euler(angles, order, degrees=True)
+    for j, chans in enumerate(sk.channels):
+        rows = []
+        for i, c in enumerate(chans):
+            if c in ROTATION_CHANNELS:
+                rows.append(len(rot_cols))
+                rot_cols.append(col[j] + i)
+        joints, joint_rows = by_order.setdefault(sk.rotation_order(j), ([], []))
+        joints.append(j)
+        joint_rows.append(rows)
+    half = values.T[rot_cols] * (0.5 * np.pi / 180.0)
+    cos, sin = np.cos(half), np.sin(half)
+    rot = np.empty((4, J, F))
+    for order, (joints, joint_rows) in by_order.items():
+        rows = np.array(joint_rows, dtype=np.int64).reshape(len(joints), len(order)).T
+        for axis, component in enumerate(quat.from_euler_components(cos[rows], sin[rows], order)):
+            rot[axis, joints] = component
+    rotations = np.ascontiguousarray(rot.transpose(2, 1, 0))
 
     def animated(j: int) -> np.ndarray:
         t = np.broadcast_to(sk.offsets[j], (F, 3)).copy()

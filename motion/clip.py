@@ -95,25 +95,25 @@ class Clip:
         """World rotations (F, J, 4) and positions (F, J, 3), file units and axes.
 
         Vectorised over frames, and over all joints of one depth at a time, on contiguous
-        (component, frame, joint) arrays.
+        (component, joint, frame) arrays: gathering a depth's parents copies whole rows.
         """
         F, J = self.num_frames, self.num_joints
-        rot = np.empty((4, F, J))
-        pos = np.empty((3, F, J))
-        local_rot = np.moveaxis(self.rotations, -1, 0)
-        rot[:, :, 0] = local_rot[:, :, 0]
-        pos[:, :, 0] = self.root_translation.T
+        rot = np.empty((4, J, F))
+        pos = np.empty((3, J, F))
+        local_rot = np.ascontiguousarray(self.rotations.transpose(2, 1, 0))
+        rot[:, 0] = local_rot[:, 0]
+        pos[:, 0] = self.root_translation.T
         if self.translations is not None:
-            local_tr = np.moveaxis(self.translations, -1, 0)
+            local_tr = np.ascontiguousarray(self.translations.transpose(2, 1, 0))
         else:
-            local_tr = self.skeleton.offsets.T[:, None, :]
+            local_tr = self.skeleton.offsets.T[:, :, None]
         parents = self.skeleton.parents
         for joints in self.skeleton.levels:
             p = parents[joints]
-            prot = rot[:, :, p]
-            rot[:, :, joints] = quat.multiply_components(prot, local_rot[:, :, joints])
-            pos[:, :, joints] = pos[:, :, p] + quat.rotate_components(prot, local_tr[:, :, joints])
-        return np.moveaxis(rot, 0, -1), np.moveaxis(pos, 0, -1)
+            prot = rot[:, p]
+            rot[:, joints] = quat.multiply_components(prot, local_rot[:, joints])
+            pos[:, joints] = pos[:, p] + quat.rotate_components(prot, local_tr[:, joints])
+        return rot.transpose(2, 1, 0), pos.transpose(2, 1, 0)
 
     def global_positions(self) -> np.ndarray:
         """(F, J, 3) joint positions, file units, the file's world frame."""

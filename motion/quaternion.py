@@ -66,8 +66,17 @@ def from_euler(angles: np.ndarray, order: str, degrees: bool = True) -> np.ndarr
     """
     angles = np.asarray(angles, dtype=np.float64)
     half = np.ascontiguousarray(np.moveaxis(angles, -1, 0)) * (0.5 * np.pi / 180.0 if degrees else 0.5)
-    c, s = np.cos(half), np.sin(half)
-    shape = angles.shape[:-1]
+    return np.stack(from_euler_components(np.cos(half), np.sin(half), order), axis=-1)
+
+
+def from_euler_components(c: np.ndarray, s: np.ndarray, order: str) -> tuple[np.ndarray, ...]:
+    """``from_euler`` given the cosines ``c`` and sines ``s`` of the half angles, each
+    (len(order), ...); returns the quaternions' (w, x, y, z) component arrays, (...) each.
+
+    The BVH reader computes each channel's trigonometry once, for all joints together, and
+    composes here one rotation order at a time.
+    """
+    shape = c.shape[1:]
     q = [np.ones(shape), np.zeros(shape), np.zeros(shape), np.zeros(shape)]
     for n, axis_name in enumerate(order.upper()):
         # q * (c + s e_k): only the terms an elemental rotation has; (k, i, j) cyclic.
@@ -79,7 +88,7 @@ def from_euler(angles: np.ndarray, order: str, degrees: bool = True) -> np.ndarr
         q[1 + k] = cn * vk + sn * w
         q[1 + i] = cn * vi + sn * vj
         q[1 + j] = cn * vj - sn * vi
-    return np.stack(q, axis=-1)
+    return tuple(q)
 
 
 def multiply_components(a, b):
