@@ -180,7 +180,9 @@ class Event(BaseModel):
 
     seq: int
     job_id: str
-    type: Literal["queued", "started", "progress", "cancelling", "requeued", "succeeded", "failed", "cancelled"]
+    type: Literal["queued", "started", "progress", "retrying", "cancelling", "requeued", "succeeded", "failed",
+                  "cancelled"] = Field(description="retrying: a write failed for a moment (data: error, retry, "
+                                                   "delay_s); the job goes on from its last checkpoint")
     data: dict[str, Any]
     created_at: datetime
 

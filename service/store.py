@@ -330,6 +330,15 @@ class JobStore:
                 self._add_event(conn, job_id, "progress", event, now)
             return row["status"]
 
+    def note(self, job_id: str, owner: str, type_: str, data: dict) -> bool:
+        """Add an event of ``owner``'s running job (a retry); False when the job is not its own."""
+        with self.transaction() as conn:
+            held = conn.execute("SELECT 1 FROM jobs WHERE id = ? AND lease_owner = ? AND status IN ('running', "
+                                "'cancelling')", (job_id, owner)).fetchone()
+            if held is not None:
+                self._add_event(conn, job_id, type_, data, time.time())
+            return held is not None
+
     def finish(self, job_id: str, owner: str, status: str, data: dict, *, error: tuple[str, str] | None = None,
                result: dict | None = None) -> bool:
         """Move ``owner``'s job to terminal ``status`` with its event (``data``); ``result`` (the

@@ -27,6 +27,7 @@ from pathlib import Path
 from imitation.ppo import CHECKPOINT
 
 from .config import Settings
+from .errors import describe, is_transient
 from .store import JobStore
 
 LEASE_S = 10.0
@@ -35,6 +36,11 @@ POLL_S = 0.25
 PROGRESS_EVENT_S = 1.0
 PARENT_POLL_S = 0.5
 MAX_LOST = 3
+# A transient write error (a folder briefly unwritable, a full disk) resumes the job from its last
+# checkpoint up to WRITE_RETRIES times, after backoff_s(retry) seconds; beyond, it fails.
+WRITE_RETRIES = 5
+RETRY_FIRST_S = 2.0
+RETRY_MAX_S = 60.0
 FIGURES = ("samples", "reward", "episode_length", "samples_per_s", "eta_s")
 log = logging.getLogger("primo.service")
 
@@ -116,8 +122,15 @@ def _exit_with_parent(parent_pid: int) -> None:
         time.sleep(PARENT_POLL_S)
 
 
+def backoff_s(retry: int) -> float:
+    """Seconds to wait before retry number ``retry`` (1, 2, ...): doubling from RETRY_FIRST_S up to RETRY_MAX_S."""
+    return min(RETRY_FIRST_S * 2 ** (retry - 1), RETRY_MAX_S)
+
+
 def worker_main(db_path: str, jobs_dir: str, parent_pid: int, stop, threads: int) -> None:
-    """A worker process: claim, train, repeat until ``stop`` is set or the parent dies."""
+    """A worker process: claim, train, repeat until ``stop`` is set or the parent dies. A store
+    that cannot be read or written (a full or read-only disk, a vanished data dir) never ends the
+    worker: it backs off and tries again."""
     # Ctrl-C in a terminal reaches the whole process group; the server decides how workers stop.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True).start()
@@ -127,16 +140,23 @@ def worker_main(db_path: str, jobs_dir: str, parent_pid: int, stop, threads: int
     torch.set_num_threads(threads)
     store = JobStore(db_path)
     owner = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(4)}"
+    failures = 0
     while not stop.is_set():
         try:
             job = store.claim(owner, os.getpid(), LEASE_S, MAX_LOST)
+            failures = 0
         except sqlite3.Error as e:
-            log.warning("claiming a job failed (%s); retrying", e)
-            job = None
+            failures += 1
+            log.warning("claiming a job failed (%s); retrying in %g s", e, backoff_s(failures))
+            stop.wait(backoff_s(failures))
+            continue
         if job is None:
             stop.wait(POLL_S)
             continue
-        run_job(store, trainer, job, owner, Path(jobs_dir), stop)
+        try:
+            run_job(store, trainer, job, owner, Path(jobs_dir), stop)
+        except Exception:  # a bug in recording the outcome: the lease expires and the job resumes
+            log.exception("worker %s: job %s ended abnormally", owner, job["id"])
 
 
 def _finite(value):
@@ -145,11 +165,28 @@ def _finite(value):
     return None
 
 
+def _record(stop, what: str, write, *args, **kwargs):
+    """``write(*args, **kwargs)`` (a store write), retried with backoff while the store cannot be
+    written, until it succeeds or ``stop`` is set (then None: the job's lease expires and the next
+    server resumes it)."""
+    retry = 0
+    while True:
+        try:
+            return write(*args, **kwargs)
+        except sqlite3.Error as e:
+            retry += 1
+            log.warning("%s failed (%s); retrying in %g s", what, e, backoff_s(retry))
+            if stop.wait(backoff_s(retry)):
+                return None
+
+
 def run_job(store: JobStore, trainer, job, owner: str, jobs_dir: Path, stop) -> None:
-    """Train one claimed job to its end (or its stop) and record the outcome."""
+    """Train one claimed job to its end (or its stop) and record the outcome. A transient write
+    error (``is_transient``: EACCES, ENOSPC, EROFS, ... or SQLite's operational errors) resumes
+    the training from its last checkpoint, after WRITE_RETRIES attempts at most with backoff (a
+    ``retrying`` event each); a bad request fails at once, and so does a bug."""
     job_id, request = job["id"], json.loads(job["request"])
     out = jobs_dir / job_id
-    out.mkdir(parents=True, exist_ok=True)
     lost, done = threading.Event(), threading.Event()
 
     def heartbeat() -> None:
@@ -181,35 +218,72 @@ def run_job(store: JobStore, trainer, job, owner: str, jobs_dir: Path, stop) -> 
             lost.set()
         return lost.is_set() or status == "cancelling" or stop.is_set()
 
+    def wait_to_retry(delay: float) -> bool:
+        """Sleep ``delay`` seconds unless the job is to stop meanwhile; True when it is."""
+        deadline = time.monotonic() + delay
+        while not stop.wait(min(0.5, max(0.0, deadline - time.monotonic()))):
+            try:
+                current = store.get_job(job_id)
+                if current is None or current["status"] != "running" or current["lease_owner"] != owner:
+                    return True
+            except sqlite3.Error:
+                pass
+            if time.monotonic() >= deadline:
+                return False
+        return True
+
     threading.Thread(target=heartbeat, daemon=True).start()
-    error, result = None, None
-    try:
-        primitive_set = store.get_primitive_set(request["primitive_set"])
-        if primitive_set is None:
-            error = ("invalid_request", f"primitive_set: {request['primitive_set']!r} is no longer registered")
-        else:
-            result = trainer.train_transfer(
-                request["task"], primitive_set["path"], out, mode=request["mode"], budget=request["budget"],
-                seed=request["seed"], preset=request["preset"], overrides=request["overrides"] or None,
-                resume=(out / CHECKPOINT).exists(), progress=False, on_iteration=on_iteration)
-    except trainer.FieldError as e:
-        error = ("invalid_request", f"{e.field}: {e.message}")
-    except (ValueError, FloatingPointError, OSError) as e:
-        error = ("training_failed", str(e))
-    except Exception as e:  # a bug, not the request: keep the worker alive for the next job
-        traceback.print_exc()
-        error = ("internal_error", f"{type(e).__name__}: {e}")
-    finally:
-        done.set()
+    error, result, retry = None, None, 0
+    while True:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            primitive_set = store.get_primitive_set(request["primitive_set"])
+            if primitive_set is None:
+                error = ("invalid_request", f"primitive_set: {request['primitive_set']!r} is no longer registered")
+            else:
+                result = trainer.train_transfer(
+                    request["task"], primitive_set["path"], out, mode=request["mode"], budget=request["budget"],
+                    seed=request["seed"], preset=request["preset"], overrides=request["overrides"] or None,
+                    resume=(out / CHECKPOINT).exists(), progress=False, on_iteration=on_iteration)
+            break
+        except trainer.FieldError as e:
+            error = ("invalid_request", f"{e.field}: {e.message}")
+            break
+        except Exception as e:
+            if not is_transient(e):
+                if isinstance(e, (ValueError, FloatingPointError, OSError)):
+                    error = ("training_failed", describe(e) if isinstance(e, OSError) else str(e))
+                else:  # a bug, not the request: keep the worker alive for the next job
+                    traceback.print_exc()
+                    error = ("internal_error", f"{type(e).__name__}: {e}")
+                break
+            retry += 1
+            if retry > WRITE_RETRIES:
+                error = ("storage_unavailable", f"{describe(e)}; still failing after {WRITE_RETRIES} retries")
+                break
+            log.warning("job %s: %s; retry %d of %d from the last checkpoint in %g s", job_id, describe(e), retry,
+                        WRITE_RETRIES, backoff_s(retry))
+            try:
+                store.note(job_id, owner, "retrying", {"error": describe(e), "retry": retry,
+                                                       "delay_s": backoff_s(retry)})
+            except sqlite3.Error:
+                pass
+            if wait_to_retry(backoff_s(retry)):
+                result = {"stopped": True, "samples": job["samples"]}
+                break
+    done.set()
 
     if error is not None:
-        store.finish(job_id, owner, "failed", {"code": error[0], "message": error[1]}, error=error)
+        _record(stop, f"job {job_id}: recording its failure", store.finish, job_id, owner, "failed",
+                {"code": error[0], "message": error[1]}, error=error)
     elif not result.get("stopped"):
         final = {k: _finite(result.get(k)) for k in ("samples", "reward", "episode_length")}
-        store.finish(job_id, owner, "succeeded", final, result=final)
+        _record(stop, f"job {job_id}: recording its success", store.finish, job_id, owner, "succeeded", final,
+                result=final)
     elif not lost.is_set():
-        current = store.get_job(job_id)
+        current = _record(stop, f"job {job_id}: reading its status", store.get_job, job_id)
         if current is not None and current["status"] == "cancelling":
-            store.finish(job_id, owner, "cancelled", {"samples": int(result.get("samples") or 0)})
-        else:
-            store.requeue(job_id, owner, "server shutdown")
+            _record(stop, f"job {job_id}: recording its cancel", store.finish, job_id, owner, "cancelled",
+                    {"samples": int(result.get("samples") or 0)})
+        elif current is not None:
+            _record(stop, f"job {job_id}: handing it back", store.requeue, job_id, owner, "server shutdown")

@@ -251,6 +251,8 @@ def _watch(client, job_id: str, as_json: bool) -> int:
                 bar.update(max(0, min(data["samples"], bar.total) - bar.n))
             if event["type"] == "progress" and data.get("reward") is not None:
                 bar.set_postfix(reward=f"{data['reward']:.3f}", refresh=False)
+            elif event["type"] == "retrying":
+                bar.write(f"{job_id}: retry {data.get('retry')} in {data.get('delay_s')} s after {data.get('error')}")
             elif event["type"] in ("started", "requeued", "cancelling"):
                 detail = f"attempt {data['attempt']}" if event["type"] == "started" else data.get("reason", "")
                 bar.write(f"{job_id}: {event['type']} {detail}".rstrip())
