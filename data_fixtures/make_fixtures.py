@@ -14,8 +14,11 @@
   right turns, at two clearly different rates each way), in its keyframe format at 30 fps: the
   same planner with leg IK on the T-Rex's own legs (``trex_gait.py``, which says how).
 
-Everything is computed from the constants below and in ``trex_gait.py``; the output is
-byte-for-byte reproducible (a test regenerates every file and compares).
+Everything is computed from the constants below and in ``trex_gait.py``. Every number written
+is rounded to ``DECIMALS`` places, -0 written as 0: numpy's kernels differ between CPUs in the
+last bits, which for values near zero (2.2e-16 against 2.1e-16) flipped every printed digit. The
+output is the same on every machine within float noise (a test regenerates every file and
+compares the numbers with a tolerance, the rest of the text exactly).
 """
 from __future__ import annotations
 
@@ -32,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 from gait import Gait, plan, two_link_knee  # noqa: E402
 from motion import Clip, Skeleton, save_bvh  # noqa: E402
 from motion import characters  # noqa: E402
+from motion.formats import round_numbers  # noqa: E402
 from motion import quaternion as quat  # noqa: E402
 from motion.characters import CharacterMotion, finite_difference_qvel  # noqa: E402
 from primo.files import atomic_write_text  # noqa: E402
@@ -50,6 +54,10 @@ HUMANOID_LONG = {
     "walk_12s": (0.8, 0.0, 12.0),
     "turn_left_slow_12s": (0.8, 0.4, 12.0),
 }
+
+#: Decimal places of every number written: as fine as the files were before (1/30 s frame times
+#: keep their ten digits), far coarser than float noise (1e-16 relative).
+DECIMALS = 10
 
 LIMB = ("Zrotation", "Xrotation", "Yrotation")
 SPINE = ("Yrotation", "Xrotation", "Zrotation")
@@ -175,20 +183,28 @@ def humanoid_walk(speed: float, turn_rate: float, seconds: float, fps: float = 3
     return CharacterMotion("humanoid", qpos, finite_difference_qvel(human.model, qpos, fps), fps, "primo gait planner")
 
 
+def rounded(path: Path) -> None:
+    """Rewrite the motion text file ``path`` with its numbers rounded to ``DECIMALS`` (atomic)."""
+    atomic_write_text(path, round_numbers(path.read_text(), DECIMALS))
+
+
 def main() -> None:
     save_bvh(walk_cycle(), ROOT / "walk_cycle.bvh")
+    rounded(ROOT / "walk_cycle.bvh")
     doc = humanoid_wave()
     text = '{\n"Loop": "none",\n"Frames": [\n' + ",\n".join(json.dumps(f) for f in doc["Frames"]) + "\n]\n}\n"
-    atomic_write_text(ROOT / "humanoid_wave.json", text)
+    atomic_write_text(ROOT / "humanoid_wave.json", round_numbers(text, DECIMALS))
     human = characters.load("humanoid")
     for folder, corpus in (("humanoid", HUMANOID_CORPUS), ("humanoid_long", HUMANOID_LONG)):
         (ROOT / folder).mkdir(exist_ok=True)
         for name, (speed, turn, seconds) in corpus.items():
             humanoid_walk(speed, turn, seconds).save(ROOT / folder / f"{name}.json", human)
+            rounded(ROOT / folder / f"{name}.json")
     trex = characters.load("trex")
     (ROOT / "trex").mkdir(exist_ok=True)
     for name, (speed, turn, seconds) in TREX_CORPUS.items():
         trex_walk(speed, turn, seconds, trex=trex).save(ROOT / "trex" / f"{name}.json", trex)
+        rounded(ROOT / "trex" / f"{name}.json")
     print(f"wrote {ROOT / 'walk_cycle.bvh'}, {ROOT / 'humanoid_wave.json'}, {len(HUMANOID_CORPUS)} clips in "
           f"{ROOT / 'humanoid'}, {len(HUMANOID_LONG)} in {ROOT / 'humanoid_long'} and {len(TREX_CORPUS)} in {ROOT / 'trex'}")
 

@@ -8,7 +8,8 @@ A set is a folder:
   with (``gate_*``) and its goal normaliser (``goal_norm.*``), so that the set can be evaluated on
   its pre-training task (``primo eval --primitives``); transfer tasks never use it;
 - ``manifest.json``: what they are for (character, task, k, sizes, the clip corpus with SHA-256
-  hashes, the training budget, the final metrics, the format version).
+  hashes, the training budget, the final metrics, the versions of Python, numpy, MuJoCo, torch
+  and primo it was trained under, the format version).
 
 ``load_primitives`` refuses a set made for another character or other sizes, naming the field.
 Sets bundled with primo live in ``imitation/primitive_sets/NAME/`` and are found by name
@@ -17,8 +18,10 @@ Sets bundled with primo live in ``imitation/primitive_sets/NAME/`` and are found
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import json
 import math
+import platform
 from pathlib import Path
 
 import torch
@@ -39,6 +42,16 @@ def json_safe(value):
     if isinstance(value, (list, tuple)):
         return [json_safe(v) for v in value]
     return value
+
+
+def software_versions() -> dict:
+    """What a set was trained under: Python, numpy, MuJoCo, torch, primo (None if not installed)."""
+    def version(package: str) -> str | None:
+        try:
+            return importlib.metadata.version(package)
+        except importlib.metadata.PackageNotFoundError:
+            return None
+    return {"python": platform.python_version(), **{p: version(p) for p in ("numpy", "mujoco", "torch", "primo")}}
 
 
 def export_primitives(policy: torch.nn.Module, normaliser, manifest_info: dict, out_dir: str | Path,
@@ -63,7 +76,7 @@ def export_primitives(policy: torch.nn.Module, normaliser, manifest_info: dict, 
         gating.update({f"goal_norm.{k}": v.clone() for k, v in goal_norm.state_dict().items()})
     manifest = {"format_version": FORMAT_VERSION, **manifest_info, "k": int(getattr(policy, "k")),
                 "normaliser": normaliser is not None, "tensors": sorted(tensors),
-                "pretrain_gating": PRETRAIN_GATING if gating else None}
+                "pretrain_gating": PRETRAIN_GATING if gating else None, "versions": software_versions()}
     if gating:
         atomic_write_bytes(out / PRETRAIN_GATING, save(gating, metadata={"format_version": str(FORMAT_VERSION)}))
     atomic_write_bytes(out / WEIGHTS, save(tensors, metadata={"format_version": str(FORMAT_VERSION)}))

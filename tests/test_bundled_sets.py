@@ -1,7 +1,7 @@
 """The primitive sets shipped in imitation/primitive_sets/: loadable, trained on the corpus in
 this repository (by hash), and good enough to track that corpus under their pre-training gating;
 the Ant's, pre-trained on the direction task, good enough to follow directions."""
-import hashlib
+import re
 
 import pytest
 
@@ -10,6 +10,7 @@ from imitation import tasks
 from imitation.evaluate import evaluate, load_primitive_set, random_actor, track_clips
 from imitation.imitation_env import ImitationEnv
 from imitation.primitive_set import bundled_sets, load_primitives, resolve
+from motion.formats import content_sha256
 
 SIZES = {"humanoid": (196, 28), "biped": (105, 17)}
 
@@ -20,8 +21,19 @@ def test_bundled_set_loads_and_names_its_corpus(name):
     state_size, action_size = SIZES[name]
     tensors, manifest = load_primitives(name, character=name, state_size=state_size, action_size=action_size, k=8)
     assert resolve(name) == bundled_sets()[name] and manifest["pretrain_gating"]
+    assert len(manifest["clips"]) == 5
     for clip in manifest["clips"]:  # the corpus it was trained on is the one in data_fixtures/, unchanged
-        assert hashlib.sha256((REPO / clip["file"]).read_bytes()).hexdigest() == clip["sha256"], clip["file"]
+        assert content_sha256(REPO / clip["file"]) == clip["content_sha256"], clip["file"]
+
+
+@pytest.mark.parametrize("name", ["humanoid", "biped", "ant"])
+def test_bundled_set_was_trained_under_the_locked_mujoco_and_torch(name):
+    """The lock installs the MuJoCo and torch a shipped set was trained under (a newer MuJoCo
+    changed the heading task's figures)."""
+    _, manifest = load_primitives(name)
+    lock = dict(re.findall(r"^([\w.-]+)==(\S+)$", (REPO / "requirements.lock").read_text(), flags=re.M))
+    assert manifest["versions"]["mujoco"] == lock["mujoco"]
+    assert manifest["versions"]["torch"].split("+")[0] == lock["torch"]
 
 
 @pytest.mark.parametrize("name", sorted(SIZES))

@@ -4,9 +4,11 @@ Tiny budgets (4 environments x 16 steps per iteration) keep this file fast."""
 import csv
 import dataclasses
 import json
+import platform
 import subprocess
 import sys
 
+import mujoco
 import pytest
 import torch
 
@@ -14,6 +16,7 @@ from conftest import REPO
 from imitation import policies
 from imitation.ppo import PPOConfig, RunningNorm, gae, load_preset, load_preset_file, preset_from_argument, train
 from imitation.primitive_set import export_primitives, load_primitives
+from motion.formats import content_sha256
 
 CLIPS = [REPO / "data_fixtures" / "humanoid" / "walk.json", REPO / "data_fixtures" / "humanoid" / "turn_left_fast.json"]
 TINY = PPOConfig(num_envs=4, steps_per_env=16, minibatch=32, epochs=2, budget=128, checkpoint_every=64)
@@ -116,7 +119,11 @@ def test_train_writes_metrics_curve_checkpoint_and_primitives(tiny_run):
     manifest = json.loads((out / "primitives" / "manifest.json").read_text())
     assert manifest["character"] == "humanoid" and manifest["k"] == 8 and manifest["normaliser"]
     assert (manifest["state_size"], manifest["action_size"]) == (196, 28)
-    assert [len(c["sha256"]) for c in manifest["clips"]] == [64, 64] and manifest["budget"] == 128
+    assert [c["file"] for c in manifest["clips"]] == [str(c) for c in CLIPS] and manifest["budget"] == 128
+    assert [c["content_sha256"] for c in manifest["clips"]] == [content_sha256(c) for c in CLIPS]
+    assert len(set(c["content_sha256"] for c in manifest["clips"])) == 2   # two clips, two hashes
+    assert manifest["versions"]["mujoco"] == mujoco.__version__ and manifest["versions"]["torch"] == torch.__version__
+    assert manifest["versions"]["python"] == platform.python_version()
     assert result["samples"] == 128
     with pytest.raises(ValueError, match="--resume"):  # a run folder is not overwritten by accident
         train("humanoid", CLIPS, TINY, out, progress=False)
