@@ -17,6 +17,7 @@ import dataclasses
 import io
 import json
 import math
+import operator
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -38,6 +39,9 @@ PRESETS = Path(__file__).resolve().parent / "presets"
 UPDATE_STATS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
 CHECKPOINT = "checkpoint.safetensors"
 CHECKPOINT_FORMAT = 1
+# Samples per iteration at most: 256 times the paper's 4096; a humanoid transfer sample's rollout
+# (observation, action, log-probabilities, values, advantages) is ~3 KB, so ~3 GB per iteration.
+MAX_BATCH = 2 ** 20
 
 
 @dataclass
@@ -47,44 +51,58 @@ class PPOConfig:
     tables) or "adam"; separate step sizes for the policy and the value function. clip: the
     likelihood-ratio clip epsilon. gamma, lam: discount and TD(lambda) = GAE(lambda).
     max_grad_norm: 0 for none. target_kl: end an iteration's epochs early once the approximate
-    KL to the collecting policy passes it (0 for never). budget and checkpoint_every count samples."""
+    KL to the collecting policy passes it (0 for never). budget and checkpoint_every count samples.
+    Each numeric field's range is its ``metadata`` (ge/gt/le/lt), checked by ``validate``."""
 
     policy: str = "mcp"
     policy_options: dict = field(default_factory=lambda: {"k": 8})
-    num_envs: int = 64
-    steps_per_env: int = 64
-    minibatch: int = 256
-    epochs: int = 1
-    optimizer: str = "sgd"
-    momentum: float = 0.9
-    policy_lr: float = 2e-5
-    value_lr: float = 1e-2
-    clip: float = 0.02
-    gamma: float = 0.95
-    lam: float = 0.95
-    entropy_coef: float = 0.0
-    max_grad_norm: float = 0.0
-    target_kl: float = 0.0
+    num_envs: int = field(default=64, metadata={"ge": 1, "le": 2 ** 16})
+    steps_per_env: int = field(default=64, metadata={"ge": 1, "le": 2 ** 16})
+    minibatch: int = field(default=256, metadata={"ge": 1, "le": 2 ** 20})
+    epochs: int = field(default=1, metadata={"ge": 1, "le": 100})
+    optimizer: str = field(default="sgd", metadata={"choices": ("sgd", "adam")})
+    momentum: float = field(default=0.9, metadata={"ge": 0.0, "lt": 1.0})
+    policy_lr: float = field(default=2e-5, metadata={"gt": 0.0, "le": 1.0})
+    value_lr: float = field(default=1e-2, metadata={"gt": 0.0, "le": 1.0})
+    clip: float = field(default=0.02, metadata={"gt": 0.0, "le": 1.0})
+    gamma: float = field(default=0.95, metadata={"ge": 0.0, "le": 1.0})
+    lam: float = field(default=0.95, metadata={"ge": 0.0, "le": 1.0})
+    entropy_coef: float = field(default=0.0, metadata={"ge": 0.0, "le": 1.0})
+    max_grad_norm: float = field(default=0.0, metadata={"ge": 0.0, "le": 1e6})
+    target_kl: float = field(default=0.0, metadata={"ge": 0.0, "le": 100.0})
     normalize_advantages: bool = True
-    obs_clip: float = 10.0
-    seed: int = 0
-    checkpoint_every: int = 1_000_000
-    budget: int = 20_000_000
+    obs_clip: float = field(default=10.0, metadata={"gt": 0.0, "le": 1e6})
+    seed: int = field(default=0, metadata={"ge": 0, "le": 2 ** 63 - 1})
+    checkpoint_every: int = field(default=1_000_000, metadata={"ge": 1, "le": 10 ** 10})
+    budget: int = field(default=20_000_000, metadata={"ge": 1, "le": 10 ** 10})
 
     @property
     def batch_size(self) -> int:
         return self.num_envs * self.steps_per_env
 
     def validate(self) -> "PPOConfig":
-        for name in ("num_envs", "steps_per_env", "minibatch", "epochs", "budget", "checkpoint_every"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
-        if self.optimizer not in ("sgd", "adam"):
-            raise ValueError(f"optimizer must be 'sgd' or 'adam', got {self.optimizer!r}")
+        """Check every field's type and range (its ``metadata``, which the job service's schema
+        shows too) and the batch bound; a ValueError starting with the field's name."""
+        for f in dataclasses.fields(self):
+            value, bounds = getattr(self, f.name), f.metadata
+            if f.type == "bool" and not isinstance(value, bool):
+                raise ValueError(f"{f.name} must be true or false, got {value!r}")
+            if f.type in ("int", "float"):
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+                        f.type == "int" and not isinstance(value, int)):
+                    raise ValueError(f"{f.name} must be a{' whole' if f.type == 'int' else ''} number, got {value!r}")
+                if not math.isfinite(value):
+                    raise ValueError(f"{f.name} must be a finite number, got {value!r}")
+            for op, words in (("ge", "at least"), ("gt", "above"), ("le", "at most"), ("lt", "below")):
+                if op in bounds and not getattr(operator, op)(value, bounds[op]):
+                    raise ValueError(f"{f.name} must be {words} {bounds[op]}, got {value!r}")
+            if "choices" in bounds and value not in bounds["choices"]:
+                raise ValueError(f"{f.name} must be one of {', '.join(map(repr, bounds['choices']))}, got {value!r}")
+        if self.batch_size > MAX_BATCH:
+            raise ValueError(f"num_envs x steps_per_env must be at most {MAX_BATCH} samples per iteration "
+                             f"(~3 KB of rollout memory each), got {self.num_envs} x {self.steps_per_env}")
         if self.policy not in policies.POLICIES:
             raise ValueError(f"unknown policy {self.policy!r}; known: {', '.join(policies.POLICIES)}")
-        if not 0 < self.clip:
-            raise ValueError(f"clip must be positive, got {self.clip}")
         return self
 
 
