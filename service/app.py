@@ -82,6 +82,8 @@ def create_app(settings: Settings) -> FastAPI:
     from imitation import transfer as trainer
     store = JobStore(settings.db_path)
     pool = WorkerPool(settings, store) if settings.workers > 0 else None
+    hub = sse.EventHub(settings.db_path)
+    slots = sse.StreamSlots(settings.max_streams, settings.max_streams_per_client)
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -97,6 +99,7 @@ def create_app(settings: Settings) -> FastAPI:
         try:
             yield
         finally:
+            await hub.aclose()
             if pool is not None:
                 pool.stop()
 
@@ -288,19 +291,27 @@ def create_app(settings: Settings) -> FastAPI:
 
     @v1.get("/jobs/{job_id}/events/stream", tags=["events"], response_class=StreamingResponse,
             responses={**ERRORS, 200: {"content": {"text/event-stream": {}},
-                                       "description": "server-sent events; id is the event's seq"}})
-    def stream_events(job_id: str, after: Annotated[int, Query(ge=0, le=INT64_MAX)] = 0,
+                                       "description": "server-sent events; id is the event's seq"},
+                       429: {"model": ErrorResponse, "description": "too many event streams open; see Retry-After"}})
+    def stream_events(request: Request, job_id: str, after: Annotated[int, Query(ge=0, le=INT64_MAX)] = 0,
                       last_event_id: Annotated[str | None, Header()] = None) -> StreamingResponse:
         """Follow the job's events live (server-sent events) until its terminal event. A
-        reconnecting client's ``Last-Event-ID`` (or ``?after=SEQ``) resumes after that event."""
+        reconnecting client's ``Last-Event-ID`` (or ``?after=SEQ``) resumes after that event.
+        Streams are bounded in total and per client address (429 beyond); an error after the
+        stream began is an ``error`` event with the error body, then the end."""
         job_row(job_id)
         if last_event_id is not None:
             if not SEQ.match(last_event_id.strip()) or int(last_event_id) > INT64_MAX:
                 raise ApiError(422, "validation_error", "Last-Event-ID: not an event sequence number (0 to "
                                f"{INT64_MAX})", "Last-Event-ID")
             after = int(last_event_id)
-        return StreamingResponse(sse.job_events(store, job_id, after), media_type="text/event-stream",
-                                 headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+        client = request.client.host if request.client else "unknown"
+        refused = slots.acquire(client)
+        if refused is not None:
+            raise ApiError(429, "too_many_streams", f"{refused}; close one or try again later",
+                           headers={"Retry-After": str(RETRY_AFTER_S)})
+        return sse.EventStreamResponse(sse.job_events(store, hub, job_id, after), lambda: slots.release(client),
+                                       headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
 
     @v1.get("/jobs/{job_id}/learning-curve", response_model=LearningCurve, responses=ERRORS, tags=["results"])
     def learning_curve(job_id: str) -> LearningCurve:

@@ -170,8 +170,9 @@ class Client:
                 # The server ended the stream without a terminal event we saw: ask again.
                 if self.job(job_id)["status"] in TERMINAL and not self.events(job_id, after, 1):
                     return
-            except (httpx.TransportError, ServiceError) as e:
-                if isinstance(e, ServiceError) and e.status is not None:
+            except (httpx.TransportError, ServiceError, StreamError) as e:
+                # 503 (the server's store is unavailable) and 429 (too many streams) pass; others do not.
+                if isinstance(e, ServiceError) and e.status is not None and e.status not in (429, 503):
                     raise
                 down_since = down_since or time.monotonic()
                 if time.monotonic() - down_since > reconnect_for_s:
@@ -219,14 +220,24 @@ def _check(response: httpx.Response) -> None:
     raise ServiceError(f"{message} (HTTP {response.status_code})", response.status_code, code, field)
 
 
+class StreamError(Exception):
+    """The server ended an event stream with an ``error`` event (its store failed for a moment)."""
+
+
 def _parse_sse(lines: Iterator[str]) -> Iterator[dict]:
-    """Events of a text/event-stream: each one's data is the JSON of an Event."""
+    """Events of a text/event-stream: each one's data is the JSON of an Event; an ``error``
+    event (the server's store failed mid-stream) raises StreamError."""
     data: list[str] = []
+    kind = None
     for line in lines:
         if line == "":
+            if data and kind == "error":
+                raise StreamError(json.loads("\n".join(data))["error"]["message"])
             if data:
                 yield json.loads("\n".join(data))
-            data = []
+            data, kind = [], None
         elif line.startswith("data:"):
             data.append(line[5:].removeprefix(" "))
-        # id/event duplicate what the data holds; retry and ":" comments need nothing here.
+        elif line.startswith("event:"):
+            kind = line[6:].strip()
+        # id duplicates what the data holds; retry and ":" comments need nothing here.

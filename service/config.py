@@ -14,7 +14,9 @@ class Settings:
     jobs without running them). max_queued: queued jobs beyond which a submission gets 429.
     api_key: required on /v1 when set. json_limit / upload_limit: request body limits in bytes
     (413 beyond). idempotency_ttl_s: how long an Idempotency-Key is remembered (Stripe keeps keys
-    24 hours too); a later submission with the key makes a new job."""
+    24 hours too); a later submission with the key makes a new job. max_streams /
+    max_streams_per_client: event streams open at once, in total and per client address (429
+    beyond)."""
 
     data_dir: Path
     workers: int = 1
@@ -23,6 +25,8 @@ class Settings:
     json_limit: int = 2 ** 20
     upload_limit: int = 64 * 2 ** 20
     idempotency_ttl_s: float = 24 * 3600.0
+    max_streams: int = 1024
+    max_streams_per_client: int = 256
 
     @classmethod
     def from_env(cls, data_dir: Path, **kwargs) -> Settings:

@@ -44,6 +44,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=1, help="training worker processes, jobs run at once (default 1)")
     p.add_argument("--max-queued", type=int, default=64,
                    help="queued jobs beyond which a submission is refused with 429 (default 64)")
+    p.add_argument("--max-streams", type=int, default=1024,
+                   help="event streams open at once, in total (default 1024; 429 beyond)")
+    p.add_argument("--max-streams-per-client", type=int, default=256,
+                   help="event streams open at once per client address (default 256; 429 beyond)")
     p.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"),
                    help="server log level (default info)")
     p.set_defaults(run=run_serve)
@@ -146,9 +150,10 @@ def run_serve(args) -> int:
 
     if not 0 < args.port < 65536:
         raise ValueError(f"--port must be 1 to 65535, got {args.port}")
-    if args.workers < 1 or args.max_queued < 1:
-        raise ValueError("--workers and --max-queued must be at least 1")
-    settings = Settings.from_env(args.data_dir, workers=args.workers, max_queued=args.max_queued)
+    if min(args.workers, args.max_queued, args.max_streams, args.max_streams_per_client) < 1:
+        raise ValueError("--workers, --max-queued, --max-streams and --max-streams-per-client must be at least 1")
+    settings = Settings.from_env(args.data_dir, workers=args.workers, max_queued=args.max_queued,
+                                 max_streams=args.max_streams, max_streams_per_client=args.max_streams_per_client)
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     if args.host not in ("127.0.0.1", "localhost", "::1") and not settings.api_key:
         print(f"primo serve: warning: listening on {args.host} without an API key (set PRIMO_API_KEY)",
