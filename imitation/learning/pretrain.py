@@ -4,13 +4,13 @@ primitives exported into the run folder's ``primitives/`` (``primitive_set``).
 """
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import Callable
 
 import torch
 
 from imitation.envs import tasks
+from motion.formats import content_sha256
 
 from . import policies
 from .config import PPOConfig
@@ -21,11 +21,9 @@ from .run_folder import RunFolder
 
 
 def file_hashes(clips: list) -> list[dict]:
-    out = []
-    for c in clips:
-        p = Path(c)
-        out.append({"file": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest()})
-    return out
+    """Each clip file's content hash (``motion.formats.content_sha256``: its numbers rounded, so
+    that the same corpus regenerated on another CPU keeps its hashes)."""
+    return [{"file": str(c), "content_sha256": content_sha256(c)} for c in clips]
 
 
 def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path, resume: bool = False,
