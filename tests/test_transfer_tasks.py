@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 import imitation  # noqa: F401  (registers the environments)
 from conftest import REPO
-from imitation.envs import tasks
+from imitation.envs import physics, tasks
 from imitation.envs.carry_env import CarryConfig, CarryEnv
 from imitation.envs.delivery_env import delivery_terms
 from imitation.envs.direction_env import HOLDOUT, DirectionConfig, DirectionEnv
@@ -19,6 +19,7 @@ from imitation.envs.dribble_env import DribbleConfig, DribbleEnv
 from imitation.envs.features import heading, yaw_quat
 from imitation.envs.heading_env import HeadingConfig, HeadingEnv, heading_reward
 from imitation.envs.imitation_env import ImitationEnv
+from imitation.envs.sim import Simulation
 from imitation.envs.transfer_env import TransferEnv
 from motion import quaternion as quat
 
@@ -40,6 +41,31 @@ def run(env, actions: np.ndarray) -> np.ndarray:
         state, goal, reward, terminated, truncated, _ = env.step(a)
         out.append(np.concatenate([state, goal, reward[:, None], terminated[:, None], truncated[:, None]], axis=1))
     return np.stack(out)
+
+
+class CountingSimulation(Simulation):
+    """The native physics under another backend name, counting its control steps: a second
+    backend is one class and one line of ``physics.BACKENDS``."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.calls = 0
+
+    def step(self, ctrl):
+        self.calls += 1
+        return super().step(ctrl)
+
+
+@pytest.mark.parametrize("task", ["imitation", "direction", "heading", "holdout", "carry", "dribble"])
+def test_every_task_reaches_its_physics_through_the_backend_seam(task, monkeypatch):
+    monkeypatch.setitem(physics.BACKENDS, "counting", "test_transfer_tasks:CountingSimulation")
+    entry = tasks.get(task)
+    clips = [REPO / "data_fixtures" / "humanoid" / "turn_left_slow.json"] if entry.clips else None
+    make = lambda backend: tasks.make(task, entry.characters[0], 3, seed=4, clips=clips, backend=backend)  # noqa: E731
+    native, counting = make("native"), make("counting")
+    assert isinstance(counting.sim, CountingSimulation) and type(native.sim) is Simulation
+    actions = np.random.default_rng(0).uniform(-1, 1, (8, 3, native.action_size))
+    assert np.array_equal(run(native, actions), run(counting, actions)) and counting.sim.calls == 8
 
 
 # --- the registry ------------------------------------------------------------------------------
