@@ -11,7 +11,7 @@ import threading
 
 import pytest
 
-from imitation import transfer as trainer
+from imitation.learning import transfer as trainer
 from service import primitive_sets, workers
 from service.store import JobStore
 
