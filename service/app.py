@@ -29,6 +29,7 @@ from . import primitive_sets, sse
 from .config import Settings
 from .errors import ApiError, ErrorBoundary, error_body
 from .guard import RequestGuard
+from .lock import DataDirLock
 from .models import (OVERRIDABLE, ErrorResponse, EventList, Health, Job, JobCreate, JobList, JobStatus, LearningCurve,
                      PrimitiveSet, PrimitiveSetList, TaskInfo, TaskList)
 from .store import AlreadyFinished, IdempotencyConflict, JobActive, JobStore, NotFound, QueueFull, SetInUse
@@ -77,8 +78,9 @@ def remove_folder(folder: Path | None) -> None:
         shutil.rmtree(folder, ignore_errors=True)
 
 
-def create_app(settings: Settings) -> FastAPI:
-    """The service over ``settings.data_dir``."""
+def create_app(settings: Settings, lock: DataDirLock | None = None) -> FastAPI:
+    """The service over ``settings.data_dir``. It holds the data dir's lock while it runs (taken
+    at start, DataDirBusy when another server has it), or runs under ``lock``, taken by the caller."""
     from imitation import transfer as trainer
     store = JobStore(settings.db_path)
     pool = WorkerPool(settings, store) if settings.workers > 0 else None
@@ -87,21 +89,24 @@ def create_app(settings: Settings) -> FastAPI:
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
-        settings.jobs_dir.mkdir(parents=True, exist_ok=True)
-        for folder in (settings.jobs_dir, settings.sets_dir):
-            for left in folder.glob(DELETED_PREFIX + "*"):
-                shutil.rmtree(left, ignore_errors=True)
-        store.init()
-        primitive_sets.register_bundled(store)
-        store.expire_leases(process_alive)
-        if pool is not None:
-            pool.start()
+        held = lock or DataDirLock(settings.data_dir).acquire()
         try:
+            settings.jobs_dir.mkdir(parents=True, exist_ok=True)
+            for folder in (settings.jobs_dir, settings.sets_dir):
+                for left in folder.glob(DELETED_PREFIX + "*"):
+                    shutil.rmtree(left, ignore_errors=True)
+            store.init()
+            primitive_sets.register_bundled(store)
+            store.expire_leases(process_alive)
+            if pool is not None:
+                pool.start()
             yield
         finally:
             await hub.aclose()
             if pool is not None:
                 pool.stop()
+            if lock is None:
+                held.release()
 
     app = FastAPI(title="primo", version=__version__, lifespan=lifespan,
                   description="Transfer-task training jobs over frozen MCP primitive sets. Every /v1 request "

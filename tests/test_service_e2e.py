@@ -222,3 +222,29 @@ def test_two_workers_run_two_jobs_at_once_and_finished_jobs_and_sets_can_be_dele
             assert r.returncode == 1 and "bundled" in r.stderr and "(HTTP 409)" in r.stderr
     finally:
         server.stop()
+
+
+def test_a_second_server_on_the_same_data_dir_refuses_to_start(tmp_path):
+    """Two real `primo serve` processes over one data dir: the second exits at once with a clear
+    message naming the first one's pid; once the first has stopped, the lock is free again.
+    With PRIMO_API_KEY set, the docs stay public (they describe the API and hold no data) and
+    /healthz shows the version; /v1 needs the key."""
+    import httpx
+
+    from primo import __version__
+    data = tmp_path / "data"
+    first = Server(data, env={"PRIMO_API_KEY": "k3y"}).start()
+    try:
+        second = subprocess.run([sys.executable, "-m", "primo", "serve", "--port", "9", "--data-dir", str(data)],
+                                capture_output=True, text=True, cwd=REPO, timeout=120)
+        assert second.returncode == 1 and "Traceback" not in second.stderr
+        assert f"is in use by another primo serve (pid {first.proc.pid} " in second.stderr, second.stderr
+        assert httpx.get(f"{first.url}/healthz").json()["version"] == __version__
+        for path in ("/docs", "/redoc", "/openapi.json"):
+            assert httpx.get(first.url + path).status_code == 200, path
+        assert httpx.get(f"{first.url}/v1/jobs").status_code == 401
+        assert httpx.get(f"{first.url}/v1/jobs", headers={"X-API-Key": "k3y"}).status_code == 200
+    finally:
+        first.stop()
+    from service.lock import DataDirLock
+    DataDirLock(data).acquire().release()  # the lock went with the first server

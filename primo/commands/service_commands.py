@@ -143,10 +143,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_serve(args) -> int:
-    import uvicorn
-
-    from service.app import create_app
     from service.config import Settings
+    from service.lock import DataDirBusy, DataDirLock
 
     if not 0 < args.port < 65536:
         raise ValueError(f"--port must be 1 to 65535, got {args.port}")
@@ -154,16 +152,27 @@ def run_serve(args) -> int:
         raise ValueError("--workers, --max-queued, --max-streams and --max-streams-per-client must be at least 1")
     settings = Settings.from_env(args.data_dir, workers=args.workers, max_queued=args.max_queued,
                                  max_streams=args.max_streams, max_streams_per_client=args.max_streams_per_client)
-    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        lock = DataDirLock(settings.data_dir).acquire()
+    except DataDirBusy as e:
+        print(f"primo serve: {e}", file=sys.stderr)
+        return 1
     if args.host not in ("127.0.0.1", "localhost", "::1") and not settings.api_key:
         print(f"primo serve: warning: listening on {args.host} without an API key (set PRIMO_API_KEY)",
               file=sys.stderr)
     print(f"primo service on http://{args.host}:{args.port} (API docs at /docs), data in {settings.data_dir}, "
           f"{settings.workers} worker(s)", file=sys.stderr)
-    # An open event stream (a `primo jobs watch`) would hold a graceful shutdown forever; its
-    # client reconnects to the next server with Last-Event-ID anyway.
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level=args.log_level,
-                timeout_graceful_shutdown=3)
+    # Imported once the data dir is ours: a refused second server answers at once.
+    import uvicorn
+
+    from service.app import create_app
+    try:
+        # An open event stream (a `primo jobs watch`) would hold a graceful shutdown forever; its
+        # client reconnects to the next server with Last-Event-ID anyway.
+        uvicorn.run(create_app(settings, lock), host=args.host, port=args.port, log_level=args.log_level,
+                    timeout_graceful_shutdown=3)
+    finally:
+        lock.release()
     return 0
 
 
