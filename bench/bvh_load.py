@@ -8,7 +8,9 @@ For every BVH file under ../shared/motions/ (next to the repository) this times,
   joint's ``PositionWorld``, gathered into the same (F, J, 3) array.
 
 Both start from the file on disk (warm in the page cache) and end with every world position
-computed. Ours takes the best of --repeat runs, bvhio the best of --peer-repeat runs.
+computed. Ours takes the best of --repeat runs, bvhio the best of --peer-repeat runs. Wall time
+is the measure; CPU time is printed beside it, since on a machine shared with other work the
+wall time also counts waiting for a core (the load average is printed too).
 
 Before timing, bvhio's positions are checked against ours on the first frames of a small file;
 the script stops with status 1 if they differ by more than 1e-4 of the skeleton's height. Every
@@ -28,7 +30,7 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 
-from machine import machine_info, positive_int  # noqa: E402  (bench/machine.py)
+from machine import load_average, machine_info, positive_int  # noqa: E402  (bench/machine.py)
 
 import bvhio  # noqa: E402
 import numpy as np  # noqa: E402
@@ -63,14 +65,18 @@ def bvhio_positions(path: Path, max_frames: int | None = None) -> np.ndarray:
     return out
 
 
-def best_time(fn, path: Path, repeat: int) -> tuple[float, np.ndarray]:
-    """Best wall time in seconds of `repeat` calls of fn(path), and the last result."""
-    best = float("inf")
+def best_time(fn, path: Path, repeat: int) -> tuple[float, float, np.ndarray]:
+    """Best wall time and best CPU time (this process's, all threads) in seconds of `repeat`
+    calls of fn(path), and the last result. Both libraries run on one thread, so on an idle
+    machine the two agree; on a shared one the CPU time leaves out the time spent waiting for
+    a core."""
+    best_wall = best_cpu = float("inf")
     for _ in range(repeat):
-        start = time.perf_counter()
+        wall, cpu = time.perf_counter(), time.process_time()
         result = fn(path)
-        best = min(best, time.perf_counter() - start)
-    return best, result
+        best_cpu = min(best_cpu, time.process_time() - cpu)
+        best_wall = min(best_wall, time.perf_counter() - wall)
+    return best_wall, best_cpu, result
 
 
 def relative_error(ours: np.ndarray, peer: np.ndarray, height: float) -> float:
@@ -98,15 +104,16 @@ def check_agreement(path: Path) -> dict:
 
 def measure_file(path: Path, repeat: int, peer_repeat: int) -> dict:
     """Time both libraries on one file and compare their full results."""
-    ours_s, ours = best_time(ours_positions, path, repeat)
-    peer_s, peer = best_time(bvhio_positions, path, peer_repeat)
+    ours_s, ours_cpu_s, ours = best_time(ours_positions, path, repeat)
+    peer_s, peer_cpu_s, peer = best_time(bvhio_positions, path, peer_repeat)
     height = motion.load_bvh(path).height()
     size = path.stat().st_size
     return {"file": path.relative_to(MOTIONS_DIR).as_posix(), "bytes": size,
             "frames": ours.shape[0], "joints": ours.shape[1],
             "ours_ms": ours_s * 1e3, "ours_mb_s": size / 1e6 / ours_s,
             "bvhio_ms": peer_s * 1e3, "bvhio_mb_s": size / 1e6 / peer_s,
-            "ratio": peer_s / ours_s, "max_rel_diff": relative_error(ours, peer, height)}
+            "ratio": peer_s / ours_s, "ours_cpu_ms": ours_cpu_s * 1e3, "bvhio_cpu_ms": peer_cpu_s * 1e3,
+            "max_rel_diff": relative_error(ours, peer, height)}
 
 
 def summarize(rows: list[dict]) -> dict:
@@ -118,6 +125,10 @@ def summarize(rows: list[dict]) -> dict:
               "ours_ms": ours_s * 1e3, "ours_mb_s": total_bytes / 1e6 / ours_s,
               "bvhio_ms": peer_s * 1e3, "bvhio_mb_s": total_bytes / 1e6 / peer_s,
               "ratio": peer_s / ours_s, "max_rel_diff": max(r["max_rel_diff"] for r in rows)}
+    ours_cpu_s = sum(r["ours_cpu_ms"] for r in rows) / 1e3
+    peer_cpu_s = sum(r["bvhio_cpu_ms"] for r in rows) / 1e3
+    totals.update({"ours_cpu_ms": ours_cpu_s * 1e3, "ours_cpu_mb_s": total_bytes / 1e6 / ours_cpu_s,
+                   "bvhio_cpu_ms": peer_cpu_s * 1e3, "cpu_ratio": peer_cpu_s / ours_cpu_s})
     targets = {"ours_mb_s": {"target": TARGET_MB_PER_S, "value": totals["ours_mb_s"],
                              "ok": totals["ours_mb_s"] >= TARGET_MB_PER_S},
                "ratio": {"target": TARGET_RATIO, "value": totals["ratio"],
@@ -125,13 +136,10 @@ def summarize(rows: list[dict]) -> dict:
     return {"totals": totals, "targets": targets}
 
 
-
-
-
-
 def print_report(machine: dict, check: dict, rows: list[dict], summary: dict, args) -> None:
     print(f"machine: {machine['cpu']}, {machine['cpu_count']} CPUs, "
-          f"{machine['platform']}")
+          f"{machine['platform']}; load average (1 min) {machine['load_average_1min_at_start']} at the "
+          f"start, {machine['load_average_1min']} at the end")
     print(f"python {machine['python']}, numpy {machine['numpy']}, bvhio {machine['bvhio']}")
     print(f"timing: ours best of {args.repeat}, bvhio best of {args.peer_repeat}; "
           f"all frames of every file; MB = 10^6 bytes")
@@ -153,14 +161,14 @@ def print_report(machine: dict, check: dict, rows: list[dict], summary: dict, ar
     print(f"{'TOTAL (' + str(t['files']) + ' files)':<30} {t['bytes'] / 1e6:>8.3f} {t['frames']:>7} "
           f"{'':>6} {t['ours_ms']:>9.2f} {t['ours_mb_s']:>10.1f} {t['bvhio_ms']:>10.1f} "
           f"{t['bvhio_mb_s']:>11.2f} {t['ratio']:>6.1f}x {t['max_rel_diff']:>9.1e}")
+    print(f"in CPU time (robust to other work on the machine): ours {t['ours_cpu_ms']:.2f} ms = "
+          f"{t['ours_cpu_mb_s']:.1f} MB/s, bvhio {t['bvhio_cpu_ms']:.1f} ms, ratio {t['cpu_ratio']:.1f}x")
     print()
     speed, ratio = summary["targets"]["ours_mb_s"], summary["targets"]["ratio"]
     print(f"target ours >= {speed['target']:.0f} MB/s: {speed['value']:.1f} MB/s "
           f"{'PASS' if speed['ok'] else 'FAIL'}")
     print(f"target ratio >= {ratio['target']:.0f}x: {ratio['value']:.1f}x "
           f"{'PASS' if ratio['ok'] else 'FAIL'}")
-
-
 
 
 def parse_args() -> argparse.Namespace:
@@ -189,10 +197,11 @@ def main() -> None:
     if not check_path.is_file():
         check_path = min(files, key=lambda p: p.stat().st_size)
 
+    load_at_start = load_average()
     check = check_agreement(check_path)
     rows = [measure_file(path, args.repeat, args.peer_repeat) for path in files]
     summary = summarize(rows)
-    machine = machine_info("bvhio")
+    machine = {**machine_info("bvhio"), "load_average_1min_at_start": load_at_start}
     if args.json:
         print(json.dumps({"machine": machine, "repeat": args.repeat, "peer_repeat": args.peer_repeat,
                           "agreement_check": check, "rows": rows, **summary}, indent=2))

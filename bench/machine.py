@@ -21,10 +21,20 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def load_average() -> float | None:
+    """The 1-minute load average (runnable processes, all users), where the OS tells it: on a
+    machine shared with other work, timings are only comparable at similar loads."""
+    try:
+        return round(os.getloadavg()[0], 2)
+    except (AttributeError, OSError):
+        return None
+
+
 def machine_info(*packages: str) -> dict:
-    """CPU, core count, platform, Python and numpy versions, and those of ``packages``."""
+    """CPU, core count, platform, load average now, Python and numpy versions, and those of
+    ``packages``."""
     info = {"cpu": cpu_model(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
-            "python": platform.python_version(), "numpy": np.__version__}
+            "load_average_1min": load_average(), "python": platform.python_version(), "numpy": np.__version__}
     info.update({p: importlib.metadata.version(p) for p in packages})
     return info
 
