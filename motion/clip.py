@@ -173,18 +173,29 @@ class Clip:
         root, rot, tr = interpolate(self.root_translation, self.rotations, self.translations, u)
         return replace(self, frame_time=frame_time, root_translation=root, rotations=rot, translations=tr)
 
+    def lateral_axis(self) -> int:
+        """The axis (0, 1, 2) of the mirror: the skeleton's (the hips' separation in the rest
+        pose, DeepMimic's z for its clips) unless that is the clip's up axis, as in a
+        bones-along-X rest pose (Bandai Namco's), which says nothing of which way the body
+        faces; then the hips' separation in the first frame. Always a horizontal axis."""
+        axis = self.skeleton.lateral_axis()
+        up = _AXIS[(self.up or guess_up_axis(self)).lower()]
+        if axis == up and self.num_frames:
+            axis = self.skeleton.lateral_axis(self.slice(0, 1).global_positions()[0])
+        return axis
+
     def mirror(self, axis: int | str | None = None) -> "Clip":
         """Reflect across the sagittal plane and swap left and right joints by name.
 
         axis: the lateral axis (0/1/2 or "x"/"y"/"z") whose coordinate is negated; by default the
-        one that separates the left and right hips in the rest pose. The result's world
+        one ``lateral_axis`` names (a horizontal axis). The result's world
         positions are exactly the reflection of the original's with left and right exchanged;
         the skeleton is mirrored too (a left bone takes its right counterpart's offset), so a
         symmetric skeleton is unchanged.
         """
         sk = self.skeleton
         if axis is None:
-            axis = sk.lateral_axis()
+            axis = self.lateral_axis()
         elif isinstance(axis, str):
             axis = _AXIS[axis.lower()]
         perm = sk.mirror_map
@@ -252,11 +263,12 @@ def interpolate(root: np.ndarray, rotations: np.ndarray, translations: np.ndarra
     F = len(root)
     i = np.clip(np.floor(u).astype(np.int64), 0, F - 2)
     a = np.clip(u - i, 0.0, 1.0)
-    out_root = root[i] + a[:, None] * (root[i + 1] - root[i])
+    # (1 - a) x0 + a x1, not x0 + a (x1 - x0): exact at a = 1 too (the last frame, i = F - 2).
+    out_root = (1.0 - a[:, None]) * root[i] + a[:, None] * root[i + 1]
     out_rot = quat.slerp(rotations[i], rotations[i + 1], np.broadcast_to(a[:, None], (len(u), rotations.shape[1])))
     out_tr = None
     if translations is not None:
-        out_tr = translations[i] + a[:, None, None] * (translations[i + 1] - translations[i])
+        out_tr = (1.0 - a[:, None, None]) * translations[i] + a[:, None, None] * translations[i + 1]
     return out_root, out_rot, out_tr
 
 

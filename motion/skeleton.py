@@ -130,8 +130,11 @@ class Skeleton:
                     "have parents that are not counterparts; the skeleton cannot be mirrored by name")
         return perm
 
-    def lateral_axis(self) -> int:
-        """The axis (0, 1, 2) that separates the left and right hips in the rest pose.
+    def lateral_axis(self, positions: np.ndarray | None = None) -> int:
+        """The axis (0, 1, 2) that separates the left and right hips in ``positions`` (J, 3),
+        one pose's world joint positions, or in the rest pose when None. Only a T-pose-like rest
+        says which way the body faces: in a bones-along-X rest (Bandai Namco's) the hips lie
+        apart along the up axis, so a clip asks its first frame (``Clip.lateral_axis``).
 
         Falls back to the widest-separated left/right pair when no joint looks like a hip.
         """
@@ -140,11 +143,11 @@ class Skeleton:
         if not pairs:
             raise ValueError("the skeleton has no left/right joint pairs; give the mirror axis explicitly")
         hips = [j for j in pairs if re.search(r"hip|upleg|thigh|upperleg", self.joint_names[j], re.I)]
-        rest, _ = self.rest_positions()
+        pose = self.rest_positions()[0] if positions is None else np.asarray(positions, dtype=float)
         chosen = hips or pairs
-        diff = np.abs(rest[chosen] - rest[perm[chosen]]).sum(axis=0)
+        diff = np.abs(pose[chosen] - pose[perm[chosen]]).sum(axis=0)
         if diff.max() <= 0:
-            raise ValueError("left and right joints coincide in the rest pose; give the mirror axis explicitly")
+            raise ValueError("left and right joints coincide in the pose; give the mirror axis explicitly")
         return int(np.argmax(diff))
 
 

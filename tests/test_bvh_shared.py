@@ -119,9 +119,11 @@ def test_npz_round_trip_is_exact(loaded, tmp_path):
 
 def test_resample_keeps_original_frames_exactly(loaded):
     _, clip = loaded
-    factor = {120.0: 4, 100.0: 2, 30.0: 1}.get(clip.fps)
-    target = clip.fps / factor if factor else clip.fps
-    low = clip.resample(target)
+    # Down to 30 fps or the nearest rate above it that the file's rate divides (120 -> 30,
+    # 100 -> 50, 60 -> 30 (iClone's 0.016667 s is 60 fps), 30 -> 30).
+    assert clip.fps in (30.0, 60.0, 100.0, 120.0), clip.fps
+    factor = next(f for f in (4, 3, 2, 1) if clip.fps % f == 0 and clip.fps / f >= 30)
+    low = clip.resample(clip.fps / factor)
     assert low.num_frames == (clip.num_frames - 1) // factor + 1
     np.testing.assert_array_equal(low.rotations, clip.rotations[::factor])
     np.testing.assert_array_equal(low.root_translation, clip.root_translation[::factor])
@@ -144,8 +146,23 @@ def test_resample_up_interpolates_between_frames(loaded):
 def test_mirror_reflects_world_positions_and_swaps_sides(loaded):
     _, clip = loaded
     sk = clip.skeleton
-    axis = sk.lateral_axis()
-    assert axis == {"y": 0, "z": 0}[clip.up or motion.guess_up_axis(clip)]  # these files face +-z or +-y: x is lateral
+    axis = clip.lateral_axis()
+    # The mirror plane is vertical: the lateral axis is the rest pose's hip separation where that
+    # is horizontal (x for these T-pose rests) and never the up axis: Bandai Namco's
+    # bones-along-X rest pose has its hips apart along y, the up axis, and then the first
+    # frame's hip (upper leg) separation decides, found here by name.
+    up = "xyz".index(clip.up or motion.guess_up_axis(clip))
+    left = [j for j, n in enumerate(sk.joint_names) if re.search(r"(left|_l)_?(up_?leg|upperleg|thigh|hip)|"
+                                                                r"(up_?leg|upperleg|thigh|hip)_?(left|_?l)$", n, re.I)]
+    assert left, sk.joint_names
+    hip, other = left[0], sk.mirror_map[left[0]]
+    rest = sk.rest_positions()[0]
+    first = clip.slice(0, 1).global_positions()[0]
+    rest_axis = int(np.argmax(np.abs(rest[hip] - rest[other])))
+    first_axis = int(np.argmax(np.abs(first[hip] - first[other])))
+    assert axis != up and axis == (rest_axis if rest_axis != up else first_axis)
+    if sk.joint_names[0] == "joint_Root":   # Bandai Namco: the case the rest pose cannot decide
+        assert rest_axis == up
     perm = sk.mirror_map
     for j, name in enumerate(sk.joint_names):
         if re.search(r"left", name, re.I):
@@ -159,14 +176,24 @@ def test_mirror_reflects_world_positions_and_swaps_sides(loaded):
     np.testing.assert_allclose(back.global_positions(), clip.global_positions(), atol=1e-9 * clip.height())
 
 
+#: Units and up axis by source, from each folder's INDEX.md (None: not stated there).
+SOURCES = {"cmu": ("cmu", "y"), "cmu-iclone": ("cm", "y"), "bandai": ("cm", "y"), "rokoko": ("cm", None),
+           "meta": (None, None)}
+
+
+def source_of(path) -> str:
+    """The source of a shared file: its folder for cmu/ (cgspeed files), else its name's prefix."""
+    return "cmu" if path.parent.name == "cmu" else path.name.split("_")[0]
+
+
 def test_metres_and_z_up(loaded):
     path, clip = loaded
     unit, height_m = motion.guess_units(clip)
-    expected_unit = {"misc": None, "cmu": "cmu"}[path.parent.name]
-    if path.name.startswith("rokoko"):
-        expected_unit = "cm"
+    expected_unit, expected_up = SOURCES[source_of(path)]
     if expected_unit:
         assert unit == expected_unit
+    if expected_up:
+        assert motion.guess_up_axis(clip) == expected_up
     z = clip.to_metres(unit).to_z_up()
     assert z.units == "m" and z.up == "z"
     from_up = motion.guess_up_axis(clip)

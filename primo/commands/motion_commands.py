@@ -70,7 +70,7 @@ def describe(clip: Clip, path: Path) -> dict:
         problems.append(f"duplicate joint names: {', '.join(dupes)}")
     try:
         pairs = int((sk.mirror_map > np.arange(sk.num_joints)).sum())
-        lateral = "xyz"[sk.lateral_axis()] if pairs else None
+        lateral = "xyz"[clip.lateral_axis()] if pairs else None
         if not pairs:
             problems.append("no left/right joint pairs found by name: mirror() needs an explicit axis")
     except ValueError as e:
