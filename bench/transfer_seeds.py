@@ -6,7 +6,9 @@ preset ``fast_transfer``, as the README's heading run), then the README's evalua
 Prints each seed's reward per step, episode length, fall rate and speed along the heading, then
 their mean and sample standard deviation (ddof=1), the machine and the versions it ran under.
 Random actions are the same for every seed (the evaluation's seed is fixed): they are printed
-once, from the first seed.
+once, from the first seed. A seed whose folder already holds a finished run (``gating/``) is
+evaluated, not trained again: seeds can train in parallel (one process each, ``--seeds S``),
+then one run over all of them gathers the figures.
 
 Run from the repository root (1M steps per seed: about 6 min each on a quiet 2-core machine):
     .venv/bin/python bench/transfer_seeds.py --budget 1000000 --seeds 0 1 2 --out runs/heading_seeds
@@ -46,23 +48,32 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("runs/transfer_seeds"))
     parser.add_argument("--json", action="store_true", help="print one JSON object at the end")
     args = parser.parse_args(argv)
-    if len(args.seeds) < 2:
-        parser.error("--seeds: at least two seeds, to have a spread")
 
     runs = {}
     random = None
     for seed in args.seeds:
-        start = time.perf_counter()
-        result = train_transfer(args.task, args.primitive_set, args.out / f"seed_{seed}",
-                                budget=args.budget, seed=seed)
-        minutes = (time.perf_counter() - start) / 60
-        report = evaluate_gating(result["artifact"], episodes=32, num_envs=16, seed=1,
-                                 random_baseline=random is None)
+        out = args.out / f"seed_{seed}"
+        artifact, minutes = out / "gating", None
+        if (artifact / "manifest.json").is_file():
+            trained = json.loads((artifact / "manifest.json").read_text())
+            if (trained["task"], trained["seed"], trained["budget"]) != (args.task, seed, args.budget):
+                parser.error(f"{artifact}: a run of {trained['task']}, seed {trained['seed']}, budget "
+                             f"{trained['budget']}, not this one")
+            samples = trained["samples"]
+        else:
+            start = time.perf_counter()
+            result = train_transfer(args.task, args.primitive_set, out, budget=args.budget, seed=seed)
+            minutes = (time.perf_counter() - start) / 60
+            samples = result["samples"]
+        report = evaluate_gating(artifact, episodes=32, num_envs=16, seed=1, random_baseline=random is None)
         if random is None:
             random = figures(report["random"])
-        runs[seed] = {**figures(report), "samples": result["samples"], "minutes": minutes}
+        runs[seed] = {**figures(report), "samples": samples, "minutes": minutes}
+        took = "trained before" if minutes is None else f"{minutes:.1f} min"
         print(f"seed {seed}: " + ", ".join(f"{k} {runs[seed][k]:.3f}" for k in FIGURES)
-              + f" ({result['samples']:,} steps, {minutes:.1f} min)", flush=True)
+              + f" ({samples:,} steps, {took})", flush=True)
+    if len(args.seeds) < 2:
+        return 0
 
     table = np.array([[runs[s][k] for k in FIGURES] for s in args.seeds])
     mean, std = table.mean(axis=0), table.std(axis=0, ddof=1)
