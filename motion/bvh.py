@@ -293,12 +293,17 @@ def _clip_from_channels(sk: Skeleton, values: np.ndarray, frame_time: float, nam
     # call, and the composition of each rotation order on contiguous rows.
     rot_cols: list[int] = []
     by_order: dict[str, tuple[list[int], list[list[int]]]] = {}
+    pos_joints: list[int] = []  # position channels: joint, axis (0=x, 1=y, 2=z), column
+    pos_axes: list[int] = []
+    pos_cols: list[int] = []
     for j, chans in enumerate(sk.channels):
         rows = []
         for i, c in enumerate(chans):
             if c in ROTATION_CHANNELS:
                 rows.append(len(rot_cols))
                 rot_cols.append(col[j] + i)
+            else:
+                pos_joints.append(j), pos_axes.append(POSITION_CHANNELS.index(c)), pos_cols.append(col[j] + i)
         joints, joint_rows = by_order.setdefault(sk.rotation_order(j), ([], []))
         joints.append(j)
         joint_rows.append(rows)
@@ -311,20 +316,15 @@ def _clip_from_channels(sk: Skeleton, values: np.ndarray, frame_time: float, nam
             rot[axis, joints] = component
     rotations = np.ascontiguousarray(rot.transpose(2, 1, 0))
 
-    def animated(j: int) -> np.ndarray:
-        t = np.broadcast_to(sk.offsets[j], (F, 3)).copy()
-        for i, c in enumerate(sk.channels[j]):
-            if c in POSITION_CHANNELS:
-                t[:, POSITION_CHANNELS.index(c)] = values[:, col[j] + i]
-        return t
-
-    root = animated(0)
+    # Position channels replace their joint's OFFSET components, all in one copy; the root's
+    # go to root_translation (translations' root column is not used: it keeps the OFFSET).
+    local = np.broadcast_to(sk.offsets, (F, J, 3)).copy()
+    local[:, pos_joints, pos_axes] = values[:, pos_cols]
+    root = local[:, 0].copy()
     translations = None
-    moving = [j for j in range(1, J) if sk.position_axes(j)]
-    if moving:
-        translations = np.broadcast_to(sk.offsets, (F, J, 3)).copy()
-        for j in moving:
-            translations[:, j] = animated(j)
+    if any(j > 0 for j in pos_joints):
+        translations = local
+        translations[:, 0] = sk.offsets[0]
     return Clip(sk, frame_time, root, rotations, translations, name=name)
 
 
