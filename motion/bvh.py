@@ -60,11 +60,10 @@ class _Tokens:
         return self.items[self.pos] if self.pos < len(self.items) else None
 
     def next(self, expecting: str) -> tuple[str, int]:
-        item = self.peek()
-        if item is None:
+        if self.pos >= len(self.items):
             raise MotionFormatError(self.path, f"file ends where {expecting} was expected", line=self.end_line)
         self.pos += 1
-        return item
+        return self.items[self.pos - 1]
 
 
 def _parse_hierarchy(path, lines: list[str]):
@@ -93,8 +92,9 @@ def _parse_hierarchy(path, lines: list[str]):
                 where = "before ROOT" if not stack else "inside an End Site"
                 raise MotionFormatError(path, f"JOINT {where}", line=line)
             parts = []
-            while toks.peek() is not None and toks.peek()[1] == line and toks.peek()[0] != "{":
-                parts.append(toks.next("a name")[0])
+            while (item := toks.peek()) is not None and item[1] == line and item[0] != "{":
+                parts.append(item[0])
+                toks.pos += 1
             if not parts:
                 raise MotionFormatError(path, f"{word} without a name", line=line)
             brace, bline = toks.next("'{'")
