@@ -151,7 +151,8 @@ def main() -> int:
     try:
         with tempfile.TemporaryDirectory() as out:
             start = time.perf_counter()
-            train("humanoid", CORPUS, cfg, out, progress=False)
+            ends: list[float] = []  # when each iteration's logging and snapshot were done
+            train("humanoid", CORPUS, cfg, out, progress=False, on_iteration=lambda row: ends.append(time.perf_counter()))
             wall = time.perf_counter() - start
             rows = list(csv.DictReader(open(Path(out) / "metrics.csv")))
     finally:
@@ -170,6 +171,10 @@ def main() -> int:
     iters = len(timed)
     split = {"physics": physics_s / iters, "env_rest": (env_s - physics_s) / iters,
              "inference_and_buffers": (collect_s - env_s) / iters, "update": (total_s - collect_s) / iters}
+    # From the end of the last warm-up iteration to the end of the last: with the per-iteration
+    # bookkeeping that metrics rows leave out (logging, the snapshot, files written).
+    end_to_end_s = ends[-1] - ends[args.warmup - 1] if args.warmup else ends[-1] - start
+    split["logging_and_snapshot"] = max(end_to_end_s - total_s, 0.0) / iters
     # The network's work per iteration: the rollout's policy pass on every sample and value passes
     # on every sample plus the observation after the rollout (and finished episodes' last ones,
     # left out: a few percent), then the update on the minibatches it ran.
@@ -185,7 +190,8 @@ def main() -> int:
         "torch_threads": {"rollout_inference": 1, "value_pass_and_update": update_threads,
                           "interop": torch.get_num_interop_threads()},
         "preset": args.preset, "num_envs": cfg.num_envs, "batch": B, "iterations": iters,
-        "samples_per_s": samples / total_s, "split_s_per_iteration": split,
+        "samples_per_s": samples / total_s, "end_to_end_samples_per_s": samples / end_to_end_s,
+        "split_s_per_iteration": split,
         "network_gflop_per_iteration": {k: v / 1e9 for k, v in flops.items()},
         "network_gflops_achieved": {"inference_and_buffers": flops["inference"] / 1e9 / split["inference_and_buffers"],
                                     "update": flops["update"] / 1e9 / split["update"]},
@@ -216,7 +222,8 @@ def main() -> int:
     print(f"network floor at those rates: {floor_s * 1000:.0f} ms/iteration; with the measured physics "
           f"({split['physics'] * 1000:.0f} ms) at most {result['max_samples_per_s_network_and_physics']:,.0f} samples/s "
           "were the rest free")
-    print(f"training: {result['samples_per_s']:,.0f} samples/s; raw physics (Batch.step, same N and substeps): "
+    print(f"training: {result['samples_per_s']:,.0f} samples/s (collection and update, as metrics.csv reports it), "
+          f"{result['end_to_end_samples_per_s']:,.0f} end to end; raw physics (Batch.step, same N and substeps): "
           f"{raw:,.0f} samples/s; ratio {result['ratio_to_raw_physics']:.2f}")
     print(f"target >= {TARGET:,.0f} samples/s: {'PASS' if result['samples_per_s'] >= TARGET else 'FAIL'}")
     return 0

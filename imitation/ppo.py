@@ -3,8 +3,9 @@
 ``train`` reads top to bottom: build the batch env, the policy, the optimisers and the
 normalisers; then per iteration collect ``num_envs x steps_per_env`` samples with the batch env
 (no Gymnasium wrapper), compute GAE(lambda) advantages and TD(lambda) returns (``gae``), update
-with the clipped PPO objective, log a row of ``metrics.csv`` and redraw ``learning_curve.png``,
-and checkpoint every ``checkpoint_every`` samples. Checkpoints are written at iteration
+with the clipped PPO objective, log a row of ``metrics.csv`` (rewritten with
+``learning_curve.png`` every ``LOG_FILES_EVERY_S`` and before each checkpoint), and checkpoint
+every ``checkpoint_every`` samples. Checkpoints are written at iteration
 boundaries and hold everything the next iteration depends on (parameters, optimiser state,
 normalisers, every RNG and the environments' full state), so ``resume=True`` continues exactly
 as an uninterrupted run would. Ctrl-C writes the last iteration boundary's checkpoint.
@@ -38,6 +39,10 @@ PRESETS = Path(__file__).resolve().parent / "presets"
 # The update's figures, means over its minibatches, in every metrics row.
 UPDATE_STATS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
 CHECKPOINT = "checkpoint.safetensors"
+#: metrics.csv and learning_curve.png are rewritten at most this often (and before every
+#: checkpoint, and when the run ends): drawing the curve costs 0.3-1.5 s and rewriting the CSV
+#: grows with the rows, against iterations of about 1.5 s.
+LOG_FILES_EVERY_S = 30.0
 CHECKPOINT_FORMAT = 1
 # Samples per iteration at most: 256 times the paper's 4096; a humanoid transfer sample's rollout
 # (observation, action, log-probabilities, values, advantages) is ~3 KB, so ~3 GB per iteration.
@@ -456,6 +461,15 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: Path, *, state_norm: Ru
     def obs(s, g) -> tuple[torch.Tensor, torch.Tensor]:
         return state_norm(torch.from_numpy(s)), goal_norm(torch.from_numpy(g))
 
+    written = {"rows": len(rows), "at": -math.inf}
+
+    def write_log_files() -> None:
+        """metrics.csv and learning_curve.png, if rows came since they were last written."""
+        if len(rows) != written["rows"]:
+            write_metrics(metrics_path, rows)
+            plot_learning_curve(curve_path, rows)
+        written.update(rows=len(rows), at=time.perf_counter())
+
     total_iters = math.ceil(cfg.budget / cfg.batch_size)
     diagnostic_names = getattr(env, "diagnostics", ())
     bar = tqdm(total=total_iters * cfg.batch_size, initial=samples, unit="samples", unit_scale=True,
@@ -577,8 +591,8 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: Path, *, state_norm: Ru
             row.update({k: v / max(n_mb, 1) for k, v in stats.items()})
             row["minibatches"] = n_mb  # fewer than epochs x batch / minibatch when target_kl ended the update
             rows.append(row)
-            write_metrics(metrics_path, rows)
-            plot_learning_curve(curve_path, rows)
+            if time.perf_counter() - written["at"] >= LOG_FILES_EVERY_S:
+                write_log_files()
             board.add(row)
             bar.update(B)
             bar.set_postfix(reward=f"{row['reward']:.3f}", ep_len=f"{row['episode_length']:.1f}")
@@ -589,18 +603,21 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: Path, *, state_norm: Ru
                 {**row, "budget": total_iters * cfg.batch_size,
                  "eta_s": (total_iters - iteration) * cfg.batch_size / max(rate, 1e-9)}))
             if samples >= next_ckpt or iteration >= total_iters or wants_stop:
+                write_log_files()  # first: a resumed run reads its rows back from metrics.csv
                 write_checkpoint(ckpt_path, *last)
                 next_ckpt = (samples // cfg.checkpoint_every + 1) * cfg.checkpoint_every
             if wants_stop:
                 stopped = True
                 break
     except KeyboardInterrupt:
+        write_log_files()
         write_checkpoint(ckpt_path, *last)  # the last iteration boundary: resume continues exactly
         raise
     finally:
         torch.set_num_threads(update_threads)
         bar.close()
         board.close()
+        write_log_files()  # also after a divergence: every finished iteration's row
     return {"rows": rows, "samples": samples, "iteration": iteration, "stopped": stopped}
 
 
