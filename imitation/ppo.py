@@ -40,8 +40,9 @@ PRESETS = Path(__file__).resolve().parent / "presets"
 UPDATE_STATS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
 CHECKPOINT = "checkpoint.safetensors"
 #: metrics.csv and learning_curve.png are rewritten at most this often (and before every
-#: checkpoint, and when the run ends): drawing the curve costs 0.3-1.5 s and rewriting the CSV
-#: grows with the rows, against iterations of about 1.5 s.
+#: checkpoint, and when the run ends): drawing the curve costs ~0.3 s of CPU (1.2-1.8 s on a
+#: busy 2-core machine) and rewriting the CSV grows with the rows (~0.09 s at 5,000), against
+#: iterations of about 1.5 s.
 LOG_FILES_EVERY_S = 30.0
 CHECKPOINT_FORMAT = 1
 # Samples per iteration at most: 256 times the paper's 4096; a humanoid transfer sample's rollout
