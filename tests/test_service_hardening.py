@@ -112,9 +112,11 @@ def test_numbers_out_of_range_non_finite_or_boolean_are_422_naming_the_field(sha
     assert r.json()["error"]["message"].startswith(f"{field}: ")
 
 
-def test_a_number_of_thousands_of_digits_is_a_400_not_a_500(shared):
+@pytest.mark.parametrize("fragment", ['"budget": ' + "9" * 5000, '"budget": 5, "metadata": ' + "[" * 10 ** 5 + "]" * 10 ** 5],
+                         ids=["5000 digits", "nested 100000 deep"])
+def test_a_body_json_cannot_read_is_a_400_not_a_500(shared, fragment):
     client, _, _ = shared
-    r = client.post("/v1/jobs", content=raw('"budget": ' + "9" * 5000), headers={"Content-Type": "application/json"})
+    r = client.post("/v1/jobs", content=raw(fragment), headers={"Content-Type": "application/json"})
     assert_error(r, 400, "bad_request", None, "error parsing the body")
 
 
