@@ -165,3 +165,13 @@ def test_idle_streams_do_not_query_the_store(live, monkeypatch):
     assert len(calls) == before  # nothing new: no stream asked again
     for f in followers:
         f.close()
+
+
+def test_the_client_reads_an_error_event_as_a_reason_to_reconnect():
+    from service.client import StreamError, _parse_sse
+    lines = ["retry: 1000", "", "id: 1", "event: queued", 'data: {"seq": 1, "type": "queued"}', "",
+             "event: error", 'data: {"error": {"code": "unavailable", "message": "reconnect", "field": null}}', ""]
+    events = _parse_sse(iter(lines))
+    assert next(events) == {"seq": 1, "type": "queued"}
+    with pytest.raises(StreamError, match="reconnect"):
+        next(events)
