@@ -3,8 +3,9 @@
 ``create_app(settings)`` builds an app over one data dir. At start it opens the store, registers
 the bundled primitive sets, expires the leases of jobs whose worker is gone (a killed server's)
 so that they resume at once, and starts the worker pool; at shutdown the workers checkpoint and
-hand their jobs back. Errors are ``ErrorResponse`` bodies: validation errors are 422 and name the
-field.
+hand their jobs back. A server holds its data dir's lock while it runs (service/lock.py).
+Errors are ``ErrorResponse`` bodies: validation errors are 422 and name the field; what no route
+handles is errors.ErrorBoundary's (503 for storage, 500 for bugs, with the request id).
 """
 from __future__ import annotations
 
