@@ -7,9 +7,9 @@ PY := $(VENV)/bin/python
 PRIMO := $(VENV)/bin/primo
 OUT ?= out
 # Where torch 2.13.0's CPU build comes from. pip on this project's machines finds it on disk
-# (find-links), and PyPI's aarch64 wheel is a CPU build; elsewhere on x86_64 PyPI's wheel is the
-# CUDA one (several GB, runs on the CPU as well): pass PyTorch's CPU wheel index, e.g.
-# `make install TORCH_INDEX="--index-url URL"`.
+# (find-links); elsewhere PyPI's Linux wheels of 2.13.0, x86_64 and aarch64 alike, are CUDA builds
+# (several GB with their nvidia packages; they run on the CPU as well): pass PyTorch's CPU wheel
+# index, `make install TORCH_INDEX="--index-url URL"`. The install says which build it got.
 TORCH_INDEX ?=
 # What the lock holds fixed rather than resolves: torch's CPU build, and the MuJoCo the shipped
 # primitive sets were trained under (a fresh resolution takes a newer one).
@@ -29,13 +29,13 @@ $(VENV)/.installed: pyproject.toml requirements.lock | system-deps
 	python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -c requirements.lock $(TORCH_INDEX) torch
+	$(PY) -c "import torch; print('torch', torch.__version__, 'a CUDA build: pass TORCH_INDEX for the CPU one (see the Makefile)' if torch.version.cuda else 'CPU build')"
 	$(PY) -m pip install --quiet -c requirements.lock -e ".[dev]"
 	touch $@
 
 # Regenerate requirements.lock: one resolution of the project with its dev extra and LOCK_PINS in
 # a fresh virtual environment, frozen. torch's local version (+cpu) is dropped so that the same
-# line matches the CPU build of every platform (x86_64's on disk or from PyTorch's index,
-# aarch64's from PyPI). Then `make install` (or delete .venv/.installed) installs it.
+# line matches torch's CPU build on every platform (x86_64's and aarch64's local versions). Then `make install` (or delete .venv/.installed) installs it.
 lock:
 	rm -rf $(LOCK_VENV)
 	python3 -m venv $(LOCK_VENV)
