@@ -2,8 +2,9 @@
 
 Per iteration it collects ``num_envs x steps_per_env`` samples with the batch env (no Gymnasium
 wrapper), computes GAE(lambda) advantages and TD(lambda) returns (``advantages.gae``), updates
-with the clipped PPO objective, logs a row of ``metrics.csv``, redraws the learning curve and
-adds TensorBoard scalars (``runlog``), and checkpoints every ``checkpoint_every`` samples
+with the clipped PPO objective, logs a row of ``metrics.csv`` (rewritten with the learning curve
+every ``LOG_FILES_EVERY_S`` and before each checkpoint) and TensorBoard scalars (``runlog``),
+and checkpoints every ``checkpoint_every`` samples
 (``checkpoints``). Checkpoints are written at iteration boundaries and hold everything the next
 iteration depends on (parameters, optimiser state, normalisers, every RNG and the environments'
 full state), so ``resume=True`` continues exactly as an uninterrupted run would. Ctrl-C writes
@@ -29,6 +30,12 @@ from .config import PPOConfig
 from .normalizers import RunningNorm
 from .run_folder import RunFolder
 from .runlog import UPDATE_STATS, TensorBoard, plot_learning_curve, read_metrics, write_metrics
+
+#: metrics.csv and learning_curve.png are rewritten at most this often (and before every
+#: checkpoint, and when the run ends): drawing the curve costs ~0.3 s of CPU (1.2-1.8 s on a
+#: busy 2-core machine) and rewriting the CSV grows with the rows (~0.09 s at 5,000), against
+#: iterations of about 1.5 s.
+LOG_FILES_EVERY_S = 30.0
 
 
 def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_norm: RunningNorm, goal_norm: RunningNorm,
@@ -109,6 +116,15 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
 
     def obs(s, g) -> tuple[torch.Tensor, torch.Tensor]:
         return state_norm(torch.from_numpy(s)), goal_norm(torch.from_numpy(g))
+
+    written = {"rows": len(rows), "at": -math.inf}
+
+    def write_log_files() -> None:
+        """metrics.csv and learning_curve.png, if rows came since they were last written."""
+        if len(rows) != written["rows"]:
+            write_metrics(metrics_path, rows)
+            plot_learning_curve(curve_path, rows)
+        written.update(rows=len(rows), at=time.perf_counter())
 
     total_iters = math.ceil(cfg.budget / cfg.batch_size)
     diagnostic_names = getattr(env, "diagnostics", ())
@@ -231,8 +247,8 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
             row.update({k: v / max(n_mb, 1) for k, v in stats.items()})
             row["minibatches"] = n_mb  # fewer than epochs x batch / minibatch when target_kl ended the update
             rows.append(row)
-            write_metrics(metrics_path, rows)
-            plot_learning_curve(curve_path, rows)
+            if time.perf_counter() - written["at"] >= LOG_FILES_EVERY_S:
+                write_log_files()
             board.add(row)
             bar.update(B)
             bar.set_postfix(reward=f"{row['reward']:.3f}", ep_len=f"{row['episode_length']:.1f}")
@@ -243,18 +259,21 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                 {**row, "budget": total_iters * cfg.batch_size,
                  "eta_s": (total_iters - iteration) * cfg.batch_size / max(rate, 1e-9)}))
             if samples >= next_ckpt or iteration >= total_iters or wants_stop:
+                write_log_files()  # first: a resumed run reads its rows back from metrics.csv
                 write_checkpoint(ckpt_path, *last)
                 next_ckpt = (samples // cfg.checkpoint_every + 1) * cfg.checkpoint_every
             if wants_stop:
                 stopped = True
                 break
     except KeyboardInterrupt:
+        write_log_files()
         write_checkpoint(ckpt_path, *last)  # the last iteration boundary: resume continues exactly
         raise
     finally:
         torch.set_num_threads(update_threads)
         bar.close()
         board.close()
+        write_log_files()  # also after a divergence: every finished iteration's row
     return {"rows": rows, "samples": samples, "iteration": iteration, "stopped": stopped}
 
 
