@@ -58,7 +58,11 @@ def test_mcp_shapes_gating_range_and_gradients_to_both_networks():
     policy = build("mcp", 196, 392, 28, k=8)
     s, g = torch.randn(16, 196), torch.randn(16, 392)
     w = policy.gate(s, g)
-    assert w.shape == (16, 8) and (w >= 0).all() and (w <= 1).all()
+    assert w.shape == (16, 8)
+    # w(s, g): both the state and the goal move the weights, which are not normalised (Eq. 11).
+    assert not torch.allclose(policy.gate(s, torch.randn(16, 392)), w)
+    assert not torch.allclose(policy.gate(torch.randn(16, 196), g), w)
+    assert not torch.allclose(w.sum(dim=1), torch.ones(16))
     mu, var = policy.primitives(s)
     assert mu.shape == var.shape == (16, 8, 28) and (var > 0).all()
     d = policy(s, g)

@@ -233,7 +233,8 @@ def test_eval_reports_policy_and_random(tiny_run):
     report = json.loads(r.stdout)
     for name in ("policy", "random"):
         assert set(report[name]) >= {"mean_reward_per_step", "mean_episode_length", "fall_rate", "terms"}
-        assert 0 <= report[name]["fall_rate"] <= 1 and report[name]["episodes"] >= 4
+        episodes = report[name]["episodes"]   # fall_rate counts whole episodes: falls / episodes
+        assert episodes >= 4 and report[name]["fall_rate"] * episodes == pytest.approx(round(report[name]["fall_rate"] * episodes))
         assert set(report[name]["terms"]) == {"pose", "vel", "end", "com"}
     r = subprocess.run([sys.executable, "-m", "primo", "eval", "--run", str(out), "--character", "trex",
                         "--clips", *map(str, CLIPS)], capture_output=True, text=True, cwd=REPO)

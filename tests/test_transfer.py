@@ -86,8 +86,12 @@ def test_gating_and_primitives_mode_tunes_the_primitives(primitive_set, tmp_path
 def test_artifact_loads_and_evaluates(primitive_set, gating_run, tmp_path):
     out, _ = gating_run
     report = evaluate_gating(out / "gating", episodes=2, num_envs=2, random_baseline=True)
-    for r in (report, report["random"]):
-        assert 0.0 <= r["mean_reward_per_step"] <= 1.0 and r["episodes"] >= 2 and 0 <= r["fall_rate"] <= 1
+    again = evaluate_gating(out / "gating", episodes=2, num_envs=2, random_baseline=True)
+    for r, same in ((report, again), (report["random"], again["random"])):
+        assert r["episodes"] >= 2 and r["fall_rate"] * r["episodes"] == pytest.approx(round(r["fall_rate"] * r["episodes"]))
+        # The same seed plays the same episodes; the policy's are not random actions'.
+        assert (r["mean_reward_per_step"], r["mean_episode_length"]) == (same["mean_reward_per_step"], same["mean_episode_length"])
+    assert report["mean_reward_per_step"] != report["random"]["mean_reward_per_step"]
     other = tmp_path / "other_set"
     other.mkdir()
     for f in ("manifest.json", "primitives.safetensors"):
@@ -126,7 +130,11 @@ def test_transfer_config_overrides_apply(primitive_set):
     from imitation.transfer import transfer_config
     cfg = transfer_config("transfer", {"num_envs": 8, "policy_lr": 1e-4, "epochs": 2.0}, 1000, 7, 4)
     assert (cfg.num_envs, cfg.policy_lr, cfg.epochs, cfg.gamma, cfg.seed, cfg.budget) == (8, 1e-4, 2, 0.99, 7, 1000)
-    assert cfg.policy_options == {"k": 4} and dataclasses.is_dataclass(cfg)
+    assert cfg.policy_options == {"k": 4}
+    preset = dataclasses.asdict(transfer_config("transfer", None, 1000, 7, 4))   # what is not overridden stays
+    assert {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("num_envs", "policy_lr", "epochs")} == \
+        {k: v for k, v in preset.items() if k not in ("num_envs", "policy_lr", "epochs")}
+    assert (preset["num_envs"], preset["policy_lr"]) != (8, 1e-4)
 
 
 def test_holdout_reports_its_reward_in_the_unit_range(tmp_path):
@@ -137,10 +145,11 @@ def test_holdout_reports_its_reward_in_the_unit_range(tmp_path):
     rows = []
     result = train_transfer("holdout", pre / "primitives", tmp_path / "holdout", budget=64, overrides=TINY,
                             on_iteration=lambda row: rows.append(row))
-    assert 0.0 <= rows[0]["reward"] <= 1.0 and rows[0]["reward"] == rows[0]["normalized_reward"]
-    assert "training_reward" in rows[0] and 0.0 <= result["reward"] <= 1.0
+    assert rows[0]["reward"] == rows[0]["normalized_reward"] != rows[0]["training_reward"]
+    assert result["reward"] == rows[-1]["normalized_reward"]   # the normalised figure, not Ant-v3's
     report = evaluate_gating(result["artifact"], episodes=2, num_envs=2)
-    assert 0.0 <= report["mean_reward_per_step"] <= 1.0 and "training_reward_per_step" in report
+    assert report["mean_reward_per_step"] == report["diagnostics"]["normalized_reward"]
+    assert report["training_reward_per_step"] != report["mean_reward_per_step"]
 
 
 def test_cli_eval_of_a_gating_artifact_equals_evaluate_gating(primitive_set, gating_run):

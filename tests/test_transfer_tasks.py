@@ -140,10 +140,10 @@ def test_heading_turns_by_at_most_max_turn_a_step():
     changes = []
     for _ in range(20):
         before = env.theta.copy()
-        _, _, reward, terminated, truncated, _ = env.step(zeros(env))
+        _, _, reward, terminated, truncated, info = env.step(zeros(env))
         going = ~(terminated | truncated)
         changes.append((env.theta - before)[going])
-        assert (reward >= 0).all() and (reward <= 1).all()
+        np.testing.assert_allclose(reward, np.exp(-4.0 * (info["speed_along"] - 1.0) ** 2))  # the paper's heading reward
     changes = np.concatenate(changes)
     assert np.abs(changes).max() <= 0.15 and np.abs(changes).max() > 0.14
     assert abs(changes.mean()) < 0.01 and np.std(changes) > 0.08  # U(-0.15, 0.15): std 0.087
@@ -226,8 +226,9 @@ def test_biped_heading():
     env = HeadingEnv("biped", num_envs=2, seed=0)
     state, goal = env.reset()
     assert state.shape == (2, 105) and goal.shape == (2, 2) and env.action_size == 17
-    _, _, reward, terminated, _, _ = env.step(zeros(env))
-    assert not terminated.any() and ((reward >= 0) & (reward <= 1)).all()
+    _, _, reward, terminated, _, info = env.step(zeros(env))
+    assert not terminated.any()
+    np.testing.assert_allclose(reward, np.exp(-4.0 * (info["speed_along"] - 1.0) ** 2))
 
 
 # --- carry -------------------------------------------------------------------------------------
@@ -311,12 +312,16 @@ def test_carry_scene_goal_and_rewards():
     for k in (0, 7, 14):  # x_tar, x_src, x_b: the same distance, 0.7 rad further clockwise
         assert_turned(goal[:, k:k + 2], turned[:, k:k + 2], -0.7)
     for _ in range(10):
-        _, goal, reward, _, _, info = env.step(np.random.default_rng(1).uniform(-0.3, 0.3, (6, 28)))
-        for k in ("r_cv", "r_cp", "r_bv", "r_bp"):
-            assert ((info[k] >= 0) & (info[k] <= 1)).all()
+        _, goal, reward, terminated, truncated, info = env.step(np.random.default_rng(1).uniform(-0.3, 0.3, (6, 28)))
+        # r_cp = exp(-0.5 d^2) of the horizontal distance from the centre of mass to the box,
+        # r_bp = exp(-0.5 d^2) of the box's distance to the target table's top, from the state.
+        going = ~(terminated | truncated)
+        box, com = env.sim.xpos[:, env._box], np.asarray(env.com())
+        np.testing.assert_allclose(info["r_cp"][going], np.exp(-0.5 * np.square(box[:, :2] - com[:, :2]).sum(1))[going])
+        np.testing.assert_allclose(info["r_bp"][going], np.exp(-0.5 * np.square(env.table_points(1) - box).sum(1))[going])
         np.testing.assert_allclose(reward, 0.1 * info["r_cv"] + 0.2 * info["r_cp"] + 0.3 * info["r_bv"]
                                    + 0.4 * info["r_bp"])
-        assert ((reward >= 0) & (reward <= 1)).all() and np.isfinite(goal).all()
+        assert np.isfinite(goal).all()
 
 
 def test_the_weld_holds_a_touched_box_and_lets_go_on_the_target_table():
@@ -394,11 +399,14 @@ def test_dribble_scene_goal_and_rewards():
         assert_turned(goal[:, k:k + 2], turned[:, k:k + 2], 1.2)
     for _ in range(10):
         _, goal, reward, terminated, _, info = env.step(np.random.default_rng(2).uniform(-0.3, 0.3, (6, 28)))
-        for k in ("r_cv", "r_cp", "r_bv", "r_bp"):
-            assert ((info[k] >= 0) & (info[k] <= 1)).all()
+        assert not terminated.any()
+        # r_cp, r_bp = exp(-0.5 d^2): centre of mass to ball, ball to target, horizontally.
+        ball, com = env.sim.xpos[:, env._ball], np.asarray(env.com())
+        np.testing.assert_allclose(info["r_cp"], np.exp(-0.5 * np.square(ball[:, :2] - com[:, :2]).sum(1)))
+        np.testing.assert_allclose(info["r_bp"], np.exp(-0.5 * np.square(env.target - ball[:, :2]).sum(1)))
         np.testing.assert_allclose(reward, 0.1 * info["r_cv"] + 0.1 * info["r_cp"] + 0.3 * info["r_bv"]
                                    + 0.5 * info["r_bp"])
-        assert ((reward >= 0) & (reward <= 1)).all() and np.isfinite(goal).all() and not terminated.any()
+        assert np.isfinite(goal).all()
 
 
 def test_a_ball_rolling_to_the_target_raises_r_bv():
@@ -444,7 +452,7 @@ def test_holdout_directions_and_normalized_reward():
     assert env.theta.min() < 1.5 * math.pi + 0.02 and env.theta.max() > 2 * math.pi - 0.02
     _, _, reward, _, _, info = env.step(np.random.default_rng(0).uniform(-1, 1, (500, 8)))
     np.testing.assert_allclose(info["normalized_reward"], np.clip(reward / 2.0, 0.0, 1.0))
-    assert (info["normalized_reward"] >= 0).all() and (info["normalized_reward"] <= 1).all()
+    assert info["normalized_reward"].max() < 1   # random actions never earn the best a step can
     # Reset draws stay held out.
     for _ in range(3):
         env.step(np.zeros((500, 8)))
