@@ -155,7 +155,7 @@ class Job(BaseModel):
     seed: int
     preset: str
     overrides: dict[str, Any]
-    metadata: dict[str, MetadataValue]
+    metadata: dict[str, Any] = Field(description="as submitted (checked then: JSON scalars that come back exactly)")
     attempt: int = Field(description="1 for the first run; each resume after a lost worker or a restart adds 1")
     samples: int = Field(description="environment steps done")
     reward: float | None = Field(description="mean reward per step of the last iteration, in [0, 1]")

@@ -9,6 +9,8 @@ import json
 from datetime import datetime, timezone
 from pathlib import Path
 
+from imitation.primitive_set import json_safe
+
 from .models import Event, Job, JobErrorInfo, PrimitiveSet, PrimitiveSetSummary
 
 # name -> (path in the job's folder, media type, only once the job succeeded)
@@ -39,7 +41,8 @@ def download_path(jobs_dir: Path, row, name: str) -> Path | None:
 
 
 def job_view(row, jobs_dir: Path) -> Job:
-    request = json.loads(row["request"])
+    # json_safe: a job stored before non-finite numbers were refused (NaN metadata) still shows.
+    request = json_safe(json.loads(row["request"]))
     error = JobErrorInfo(code=row["error_code"], message=row["error_message"] or "") if row["error_code"] else None
     return Job(id=row["id"], status=row["status"], **request, attempt=row["attempt"], samples=row["samples"],
                reward=row["reward"], episode_length=row["episode_length"], samples_per_s=row["samples_per_s"],

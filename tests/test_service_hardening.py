@@ -371,3 +371,15 @@ def test_a_verified_upload_with_its_pretraining_gating_is_registered(service, hu
     files["pretrain_gating.safetensors"] = b"\x08" + bytes(7) + b"not safetensors"
     assert_error(client.post("/v1/primitive-sets", content=_zip(files)), 422, "invalid_primitive_set",
                  "pretrain_gating.safetensors", "not a readable safetensors file")
+
+
+def test_a_job_stored_before_the_checks_still_shows(service):
+    """A job an older primo stored with NaN and a 2**60 in its metadata lists without a 500."""
+    from service.store import JobStore
+    client, data, _ = service
+    old = {"task": "heading", "primitive_set": "humanoid", "mode": "gating", "budget": 1000, "seed": 0,
+           "preset": "fast_transfer", "overrides": {"clip": float("nan")}, "metadata": {"x": float("nan"), "y": 2 ** 60}}
+    row, _ = JobStore(data / "jobs.sqlite3").create_job(old)
+    r = client.get(f"/v1/jobs/{row['id']}")
+    assert r.status_code == 200 and r.json()["metadata"] == {"x": None, "y": 2 ** 60}
+    assert client.get("/v1/jobs").status_code == 200
