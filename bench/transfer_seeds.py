@@ -47,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--out", type=Path, default=Path("runs/transfer_seeds"))
     parser.add_argument("--json", action="store_true", help="print one JSON object at the end")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue a seed's unfinished run from its checkpoint (exact resume: the same "
+                             "figures as an uninterrupted run)")
     args = parser.parse_args(argv)
 
     runs = {}
@@ -62,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
             samples = trained["samples"]
         else:
             start = time.perf_counter()
-            result = train_transfer(args.task, args.primitive_set, out, budget=args.budget, seed=seed)
+            result = train_transfer(args.task, args.primitive_set, out, budget=args.budget, seed=seed,
+                                    resume=args.resume)
             minutes = (time.perf_counter() - start) / 60
             samples = result["samples"]
         report = evaluate_gating(artifact, episodes=32, num_envs=16, seed=1, random_baseline=random is None)
