@@ -26,6 +26,7 @@ from machine import machine_info, positive_int  # noqa: E402  (bench/machine.py)
 
 import numpy as np  # noqa: E402
 
+from imitation.learning.run_folder import RunFolder  # noqa: E402
 from imitation.learning.transfer import evaluate_gating, train_transfer  # noqa: E402
 
 FIGURES = ("reward_per_step", "episode_length", "fall_rate", "speed_along")
@@ -56,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     random = None
     for seed in args.seeds:
         out = args.out / f"seed_{seed}"
-        artifact, minutes = out / "gating", None
+        artifact, minutes = RunFolder(out).gating, None
         if (artifact / "manifest.json").is_file():
             trained = json.loads((artifact / "manifest.json").read_text())
             if (trained["task"], trained["seed"], trained["budget"]) != (args.task, seed, args.budget):
@@ -66,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             start = time.perf_counter()
             result = train_transfer(args.task, args.primitive_set, out, budget=args.budget, seed=seed,
-                                    resume=args.resume)
+                                    resume=args.resume and RunFolder(out).checkpoint.is_file())
             minutes = (time.perf_counter() - start) / 60
             samples = result["samples"]
         report = evaluate_gating(artifact, episodes=32, num_envs=16, seed=1, random_baseline=random is None)
