@@ -19,7 +19,7 @@ sys.path.insert(0, str(REPO))
 
 from imitation.learning.run_folder import RunFolder  # noqa: E402
 from imitation.learning.runlog import read_metrics  # noqa: E402
-from primo.commands.train_commands import parse_samples  # noqa: E402
+from primo.commands.arguments import parse_samples  # noqa: E402
 from primo.files import atomic_write_bytes  # noqa: E402
 
 

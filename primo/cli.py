@@ -6,28 +6,40 @@ and line or field, and exit 1; usage errors exit 2 (argparse). Never a traceback
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
+from types import ModuleType
 
 from primo import __version__
-from primo.commands import motion_commands, render_commands, retarget_commands, service_commands, train_commands
 
-COMMAND_MODULES = (motion_commands, retarget_commands, render_commands, train_commands, service_commands)
+COMMAND_MODULES = ("motion_commands", "retarget_commands", "render_commands", "train_commands", "service_commands")
+# The service's commands parse without the other modules: `primo serve`'s process (the API) then
+# imports neither MuJoCo nor torch (their parsers' choices and defaults come from motion/).
+LIGHT_COMMANDS = {"serve": "service_commands", "jobs": "service_commands"}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_modules(argv: list[str] | None = None) -> list[ModuleType]:
+    """The command modules to build the parser from: only the service's for ``serve`` and
+    ``jobs``, every one otherwise (``primo --help`` lists them all)."""
+    names = [LIGHT_COMMANDS[argv[0]]] if argv and argv[0] in LIGHT_COMMANDS else COMMAND_MODULES
+    return [importlib.import_module(f"primo.commands.{n}") for n in names]
+
+
+def build_parser(modules: list[ModuleType] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="primo",
         description="primo: motion capture to simulator-ready reference motion, and MCP motor primitives.",
     )
     parser.add_argument("--version", action="version", version=f"primo {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for module in COMMAND_MODULES:
+    for module in modules if modules is not None else command_modules():
         module.register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(command_modules(argv))
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)

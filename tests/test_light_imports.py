@@ -49,3 +49,24 @@ def test_importing_imitation_registers_every_task_with_gymnasium_lazily():
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["['primo/Carry-v0',", "'primo/Direction-v0',", "'primo/Dribble-v0',",
                                 "'primo/Heading-v0',", "'primo/Holdout-v0',", "'primo/Imitation-v0']", "False", "False"]
+
+
+SERVE_COMMAND = """
+import json, sys
+import uvicorn
+def run(app, **options):  # stands in for the server: what has `primo serve` imported by now?
+    print(json.dumps(sorted(m for m in ("torch", "mujoco", "motion.characters", "imitation.envs.sim")
+                            if m in sys.modules)))
+uvicorn.run = run
+from primo import cli
+sys.exit(cli.main(["serve", "--data-dir", sys.argv[1], "--port", "1"]))
+"""
+
+
+def test_primo_serve_imports_neither_torch_nor_mujoco_before_it_serves(tmp_path):
+    """The whole `primo serve` command, parser to app, up to uvicorn.run: its parser is built
+    from the service's commands alone, so neither MuJoCo nor torch is loaded in the API process."""
+    r = subprocess.run([sys.executable, "-c", SERVE_COMMAND, str(tmp_path)], cwd=REPO, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout.strip().splitlines()[-1]) == []

@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from primo.commands.train_commands import parse_samples
+from primo.commands.arguments import parse_samples
 
 DATA_DIR_ENV = "PRIMO_DATA_DIR"
 # Jobs' figures shown by `list` and `show`, in order.

@@ -10,20 +10,9 @@ import re
 from pathlib import Path
 
 from motion import characters
+from primo.commands.arguments import parse_samples
 
 CLIP_SUFFIXES = (".json", ".txt", ".bvh", ".npz")
-
-
-def parse_samples(text: str) -> int:
-    """A sample count: 20M, 500k, 1.5M, 2e6 or 4096."""
-    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:e[0-9]+)?)\s*([kKmMgG]?)\s*", str(text))
-    if not m:
-        raise argparse.ArgumentTypeError(f"not a sample count: {text!r} (e.g. 20M, 500k, 4096)")
-    scale = {"": 1, "k": 10 ** 3, "m": 10 ** 6, "g": 10 ** 9}[m.group(2).lower()]
-    value = int(round(float(m.group(1)) * scale))
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"sample count must be at least 1, got {text!r}")
-    return value
 
 
 def clip_files(paths: list[Path]) -> list[Path]:
