@@ -75,7 +75,7 @@ def test_registry_names_makes_and_refuses():
     assert tasks.names(transfer=False) == ["direction", "imitation"]
     assert [tasks.pretraining_task(c) for c in ("humanoid", "biped", "trex", "ant")] == ["imitation"] * 3 + ["direction"]
     assert tasks.names(transfer=True) == ["carry", "dribble", "heading", "holdout"]
-    assert tasks.get("heading").characters == ("humanoid", "biped")
+    assert tasks.get("heading").characters == ("humanoid", "biped", "trex")
     env = tasks.make("heading", "humanoid", 2, seed=0)
     assert isinstance(env, HeadingEnv) and env.num_envs == 2 and env.state_size == 196
     assert isinstance(tasks.make("heading", "biped", 2, seed=0), HeadingEnv)
@@ -86,13 +86,9 @@ def test_registry_names_makes_and_refuses():
         tasks.make("juggle", "humanoid", 2)
     with pytest.raises(ValueError, match="'holdout' is defined for ant, not the humanoid"):
         tasks.make("holdout", "humanoid", 2)
-    with pytest.raises(ValueError, match="not the trex"):
-        tasks.make("heading", "trex", 2)
-    with pytest.raises(ValueError, match="'carry' is defined for humanoid, not the biped"):
-        tasks.make("carry", "biped", 2)
-    assert isinstance(tasks.make("carry", "humanoid", 2, seed=0), CarryEnv)
-    assert isinstance(tasks.make("dribble", "humanoid", 2, seed=0), DribbleEnv)
-    with pytest.raises(ValueError, match="'dribble' is defined for humanoid, not the ant"):
+    with pytest.raises(ValueError, match="'carry' is defined for humanoid, biped, not the trex"):
+        tasks.make("carry", "trex", 2)
+    with pytest.raises(ValueError, match="'dribble' is defined for humanoid, biped, trex, not the ant"):
         tasks.make("dribble", "ant", 2)
     # Imitation is a task like the others: it needs clips, the others take none.
     clip = REPO / "data_fixtures" / "humanoid" / "turn_left_slow.json"
@@ -104,6 +100,33 @@ def test_registry_names_makes_and_refuses():
         tasks.make("heading", "humanoid", 2, clips=[clip])
     with pytest.raises(ValueError, match="unknown physics backend 'warp'; known: native"):
         tasks.make("heading", "humanoid", 2, backend="warp")
+
+
+#: The paper's Table 2: its eight rows, (task, character).
+TABLE_2 = [("heading", "biped"), ("heading", "humanoid"), ("heading", "trex"), ("carry", "biped"),
+           ("dribble", "biped"), ("dribble", "humanoid"), ("dribble", "trex"), ("holdout", "ant")]
+CLASSES = {"heading": HeadingEnv, "carry": CarryEnv, "dribble": DribbleEnv, "holdout": DirectionEnv}
+
+
+@pytest.mark.parametrize("task,character", TABLE_2)
+def test_every_row_of_table_2_makes_and_steps(task, character):
+    """Each row's env: the character's own state, the task's goal, its action size; 1 s of zero
+    actions (PD targets at the default pose) without a MuJoCo failure, with every reward in
+    [0, 1] (but the Ant's) and the character still standing (zero targets hold it up for 1 s)."""
+    env = tasks.make(task, character, 4, seed=0)
+    assert isinstance(env, CLASSES[task])
+    state, goal = env.reset(seed=0)
+    ch = env.character
+    assert state.shape == (4, {"humanoid": 196, "biped": 105, "trex": 261, "ant": env.state_size}[character])
+    assert goal.shape == (4, {"heading": 2, "carry": 27, "dribble": 16, "holdout": 2}[task])
+    assert env.action_size == {"humanoid": 28, "biped": 17, "trex": 49, "ant": 8}[character] == ch.model.nu
+    falls = 0
+    for _ in range(30):
+        state, goal, reward, terminated, truncated, info = env.step(np.zeros((4, env.action_size)))
+        assert not info["errors"] and np.isfinite(state).all() and np.isfinite(goal).all()
+        assert task == "holdout" or ((reward >= 0) & (reward <= 1)).all()  # the Ant's is Ant-v3's
+        falls += int(terminated.sum())
+    assert falls == 0
 
 
 def test_the_state_is_the_imitation_tasks():
@@ -293,6 +316,12 @@ def test_delivery_terms_on_arrays():
     np.testing.assert_allclose(t["r_bp"], np.exp(-0.5 * np.array([9.0, 0.04, 1.0, 2.0])))  # 3D here
     flat = delivery_terms(com, com_velocity, obj, obj_velocity, target[:, :2], 1.0, 0.5, (1.5, 0.5, 1.0, 0.5))
     np.testing.assert_allclose(flat["r_bp"][3], np.exp(-0.5))  # horizontal only
+    # near = 0, the paper's form (the configs' default): standing still 0.3 m from the object
+    # earns exp(-1.5 (0 - 1)^2) for r_cv, as far away does.
+    paper = delivery_terms(com, np.zeros((4, 2)), obj, obj_velocity, target, 1.0, 0.0, (1.5, 0.5, 1.0, 0.5))
+    np.testing.assert_allclose(paper["r_cv"], np.exp(-1.5))
+    assert CarryConfig().near == DribbleConfig().near == 0.0
+    assert CarryConfig().scales == (1.5, 0.25, 1.0, 0.5) and DribbleConfig().scales == (1.5, 0.5, 1.0, 0.5)
 
 
 def test_scene_bodies_have_no_ground_sensor():
@@ -329,9 +358,10 @@ def test_carry_scene_goal_and_rewards():
     source, target = env.table_points(0), env.table_points(1)
     character = np.linalg.norm(env.sim.xpos[:, 1, :2], axis=1)
     from_character = np.linalg.norm(source[:, :2] - env.sim.xpos[:, 1, :2], axis=1)
-    assert (from_character >= 0.6 - 0.05).all() and (from_character <= 10.05).all() and character.max() < 0.05
+    assert (from_character >= env.clearance - 0.05).all() and (from_character <= 10.05).all() and character.max() < 0.05
     apart = np.linalg.norm(target[:, :2] - source[:, :2], axis=1)
-    assert (apart >= 0.6).all() and (apart <= 10.0).all()
+    assert (apart <= 10.0).all()
+    assert (np.linalg.norm(target[:, :2], axis=1) >= env.clearance - 1e-9).all()
     np.testing.assert_allclose(env.sim.xpos[:, env._box], source, atol=1e-9)  # the box on the source table
     assert (source[:, 2] == cfg.table_height + cfg.box_half_size).all()
     # The goal in the heading frame: turn the character and its target turns the other way.
@@ -352,11 +382,11 @@ def test_carry_scene_goal_and_rewards():
         assert_turned(goal[:, k:k + 2], turned[:, k:k + 2], -0.7)
     for _ in range(10):
         _, goal, reward, terminated, truncated, info = env.step(np.random.default_rng(1).uniform(-0.3, 0.3, (6, 28)))
-        # r_cp = exp(-0.5 d^2) of the horizontal distance from the centre of mass to the box,
+        # r_cp = exp(-0.25 d^2) of the horizontal distance from the centre of mass to the box,
         # r_bp = exp(-0.5 d^2) of the box's distance to the target table's top, from the state.
         going = ~(terminated | truncated)
         box, com = env.sim.xpos[:, env._box], np.asarray(env.com())
-        np.testing.assert_allclose(info["r_cp"][going], np.exp(-0.5 * np.square(box[:, :2] - com[:, :2]).sum(1))[going])
+        np.testing.assert_allclose(info["r_cp"][going], np.exp(-0.25 * np.square(box[:, :2] - com[:, :2]).sum(1))[going])
         np.testing.assert_allclose(info["r_bp"][going], np.exp(-0.5 * np.square(env.table_points(1) - box).sum(1))[going])
         np.testing.assert_allclose(reward, 0.1 * info["r_cv"] + 0.2 * info["r_cp"] + 0.3 * info["r_bv"]
                                    + 0.4 * info["r_bp"])
@@ -420,7 +450,8 @@ def test_dribble_scene_goal_and_rewards():
     assert state.shape == (6, 196) and goal.shape == (6, 16)
     ball = np.array(env.sim.xpos[:, env._ball])
     np.testing.assert_allclose(ball[:, 2], 0.11)
-    assert ((np.linalg.norm(ball[:, :2], axis=1) >= 0.5) & (np.linalg.norm(ball[:, :2], axis=1) <= 10.0)).all()
+    assert ((np.linalg.norm(ball[:, :2], axis=1) >= env.clearance - 1e-9)
+            & (np.linalg.norm(ball[:, :2], axis=1) <= 10.0)).all()
     assert (np.linalg.norm(env.target - ball[:, :2], axis=1) <= 10.0).all()
     root, yaw = env.root_frame()
     c, s = np.cos(yaw), np.sin(yaw)
@@ -446,6 +477,42 @@ def test_dribble_scene_goal_and_rewards():
         np.testing.assert_allclose(reward, 0.1 * info["r_cv"] + 0.1 * info["r_cp"] + 0.3 * info["r_bv"]
                                    + 0.5 * info["r_bp"])
         assert np.isfinite(goal).all()
+
+
+def _scene_touches_character(env) -> np.ndarray:
+    """(N,) whether a geom of the scene (the bodies after the character's) is in contact with a
+    character geom, by MuJoCo's collision detection on each simulation's state."""
+    import mujoco
+
+    model = env.model
+    character = set(env._character_geoms.tolist())
+    scene = set(np.flatnonzero(model.geom_bodyid >= env._bodies.stop).tolist())
+    data = mujoco.MjData(model)
+    touching = np.zeros(env.num_envs, dtype=bool)
+    for i in range(env.num_envs):
+        data.qpos[:] = env.sim.qpos[i]
+        data.mocap_pos[:], data.mocap_quat[:] = env.sim.data("mocap_pos")[i], env.sim.data("mocap_quat")[i]
+        mujoco.mj_forward(model, data)
+        touching[i] = any((int(c.geom1) in character and int(c.geom2) in scene)
+                          or (int(c.geom2) in character and int(c.geom1) in scene) for c in data.contact[:data.ncon])
+    return touching
+
+
+@pytest.mark.parametrize("task,character", [("dribble", "humanoid"), ("dribble", "trex"), ("carry", "biped")])
+def test_objects_drawn_from_zero_metres_start_clear_of_the_character(task, character):
+    """The paper's [0, 10] m, drawn here from [0, 0.6] m so that most draws fall inside the
+    character's footprint: each is moved out to ``clearance`` and no object geom touches the
+    character at the start (MuJoCo's contacts)."""
+    import dataclasses
+
+    spec = tasks.get(task)
+    near = {"dribble": {"ball_distance": (0.0, 0.6)}, "carry": {"source_distance": (0.0, 0.6)}}[task]
+    env = tasks.make(task, character, 32, seed=3, config=dataclasses.replace(spec.default_config(), **near))
+    env.reset(seed=3)
+    obj = env.sim.xpos[:, env._object, :2] if task == "dribble" else env.table_points(0)[:, :2]
+    distance = np.linalg.norm(obj - env.sim.xpos[:, 1, :2], axis=1)
+    assert (distance >= env.clearance - 0.02).all() and (distance < env.clearance + 0.01).sum() >= 16
+    assert not _scene_touches_character(env).any()
 
 
 def test_a_ball_rolling_to_the_target_raises_r_bv():
@@ -534,3 +601,37 @@ def test_gymnasium_make_vec(env_id, kwargs, state, goal, action):
 def test_transfer_env_is_abstract():
     with pytest.raises(TypeError):
         TransferEnv("humanoid", 1, 0, HeadingConfig())
+
+
+# --- start states --------------------------------------------------------------------------------
+
+def test_reference_starts_are_corpus_frames_facing_x_at_the_origin():
+    """start="reference": every episode starts in a frame of the corpus (hinge angles and
+    velocities exactly a reference row's), turned and moved so that the root faces +x at the
+    origin (then lowered onto the ground); the same seed draws the same starts."""
+    import dataclasses
+
+    clips = tuple(sorted(str(p) for p in (REPO / "data_fixtures" / "humanoid").glob("*.json")))
+    cfg = dataclasses.replace(DribbleConfig(), start="reference", clips=clips)
+    env = DribbleEnv("humanoid", 8, seed=5, config=cfg)
+    env.reset(seed=5)
+    ref = env._reference
+    qpos, qvel = np.asarray(env.sim.qpos), np.asarray(env.sim.qvel)
+    nq, nv = ref.qpos.shape[1], ref.qvel.shape[1]
+    match = np.abs(qpos[:, None, 7:nq] - ref.qpos[None, :, 7:]).max(axis=2)  # (8, R)
+    rows = match.argmin(axis=1)
+    assert (match.min(axis=1) < 1e-9).all() and len(set(rows.tolist())) > 4
+    np.testing.assert_allclose(qvel[:, 6:nv], ref.qvel[rows, 6:], atol=1e-9)
+    np.testing.assert_allclose(qpos[:, :2], 0.0, atol=1e-9)
+    np.testing.assert_allclose(heading(np.asarray(env.sim.xquat[:, 1])), 0.0, atol=1e-9)
+    speed = np.linalg.norm(qvel[:, :2], axis=1)
+    np.testing.assert_allclose(speed, np.linalg.norm(ref.qvel[rows, :2], axis=1), atol=1e-9)  # turned, not changed
+    again = DribbleEnv("humanoid", 8, seed=5, config=cfg)
+    again.reset(seed=5)
+    np.testing.assert_array_equal(np.asarray(again.sim.qpos), qpos)
+    with pytest.raises(ValueError, match='needs the clips'):
+        DribbleEnv("humanoid", 2, config=dataclasses.replace(DribbleConfig(), start="reference"))
+    with pytest.raises(ValueError, match='default start takes none'):
+        DribbleEnv("humanoid", 2, config=dataclasses.replace(DribbleConfig(), clips=clips))
+    with pytest.raises(ValueError, match='start must be "default" or "reference"'):
+        DribbleEnv("humanoid", 2, config=dataclasses.replace(DribbleConfig(), start="crouch"))

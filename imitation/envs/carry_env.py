@@ -9,10 +9,13 @@ nothing of the scene has a ground sensor, so the box on the floor is no fall.
 
 At reset the source table stands at a distance drawn from ``source_distance`` in a uniform
 direction from the character (which faces +x at the origin), the target table at a distance
-from ``target_distance`` from the source (redrawn until it is ``source_distance[0]`` from the
-character too), each turned by a uniform yaw; the box rests on the source, aligned with it.
-The paper draws both distances from [0, 10] m: here they start at 0.6 m, where the tables'
-tops clear the standing character and each other.
+from ``target_distance`` from the source, each turned by a uniform yaw; the box rests on the
+source, aligned with it. Both distances are the paper's [0, 10] m. A table drawn inside the
+character's footprint (nearer than the reach of its geoms below the table's top,
+``TransferEnv.footprint``, plus the top's half diagonal: 0.58 m for the humanoid and the
+biped) is moved out to its edge: drawn inside, the physics would fling the character
+away. Tables may overlap each other (they do not collide); a target drawn at the source holds
+the box from the start (it is placed).
 
 Carrying is a virtual joint: a weld equality (``CARRY_WELD``) between the holding body
 (``holder``, the torso, "chest") and the box, off in the model. When the holder touches the box
@@ -29,9 +32,16 @@ frame (positions relative to the root's horizontal position, heights above the g
 removed; quaternions (w, x, y, z), w >= 0): x_tar (3), q_tar (4), x_src (3), q_src (4) (where
 the box's centre sits on the target and source tables, and their rotations), x_b (3), q_b (4),
 v_b (3) (m/s), w_b (3) (rad/s) the box's position, rotation and velocities. The reward, in [0,
-1], is the paper's 0.1 r_cv + 0.2 r_cp + 0.3 r_bv + 0.4 r_bp (``delivery_terms``: the centre of
-mass to the box and near it, the box to the target point and at it, 3D), with info also holding
-``held`` (N,), 1 while the weld holds the box. Start states, termination (falls) and resets are
+1], is the paper's 0.1 r_cv + 0.2 r_cp + 0.3 r_bv + 0.4 r_bp (section D, ``delivery_terms``:
+r_cv = exp(-1.5 min(0, u_b . v_com - 1)^2), r_cp = exp(-0.25 ||x_com - x_b||^2), r_bv = exp(-1
+min(0, u_tar . v_b - 1)^2), r_bp = exp(-0.5 ||x_b - x_tar||^2); horizontal, as the paper says,
+but for r_bp, which is 3D: the target is the box's place on the table top, and a box held over
+the table is not on it), with info also holding ``held`` (N,), 1 while the weld holds the box.
+
+Characters: the humanoid carries with its torso ("chest", the paper's example link); the biped
+has no arms, and its chest (the humanoid's, carrying the arms' and head's mass) is the only
+body at the box's height, so it carries with the same link and the same touch rule: the box
+comes to the chest, and the biped must bump it with its torso. Start states, termination (falls) and resets are
 ``TransferEnv``'s; the time limit is 30 s, to walk up to 10 m to the box and 10 m on with it.
 """
 from __future__ import annotations
@@ -65,19 +75,20 @@ class CarryConfig(DeliveryConfig):
     weights of (r_cv, r_cp, r_bv, r_bp) 0.1, 0.2, 0.3, 0.4."""
 
     box_half_size: float = 0.15
-    box_mass: float = 5.0
+    box_mass: float = 5.0  # section D: 5 kg
     table_height: float = 0.95
     table_half_size: float = 0.2
-    source_distance: tuple[float, float] = (0.6, 10.0)
-    target_distance: tuple[float, float] = (0.6, 10.0)
+    source_distance: tuple[float, float] = (0.0, 10.0)  # section D: [0 m, 10 m] from the character
+    target_distance: tuple[float, float] = (0.0, 10.0)  # section D: [0 m, 10 m] from the source
     holder: str = "chest"
     touch_distance: float = 0.02
     place_tolerance: float = 0.15
-    weights: tuple[float, float, float, float] = (0.1, 0.2, 0.3, 0.4)
+    weights: tuple[float, float, float, float] = (0.1, 0.2, 0.3, 0.4)  # section D: (w_cv, w_cp, w_bv, w_bp)
+    scales: tuple[float, float, float, float] = (1.5, 0.25, 1.0, 0.5)  # section D: r_cv, r_cp, r_bv, r_bp exponents
 
 
 class CarryEnv(DeliveryEnv):
-    """``DeliveryEnv`` with a box to carry between two tables (humanoid)."""
+    """``DeliveryEnv`` with a box to carry between two tables (humanoid, biped)."""
 
     Config = CarryConfig
     goal_size = 27
@@ -98,6 +109,7 @@ class CarryEnv(DeliveryEnv):
         self._mocap_pos, self._mocap_quat = self.sim.data("mocap_pos"), self.sim.data("mocap_quat")
         self._active = self.sim.data("eq_active")
         self._weld = self.sim.model_field("eq_data")
+        self.clearance = self.footprint(self.config.table_height) + self.config.table_half_size * np.sqrt(2)  # m
 
     def _scene(self, spec: mujoco.MjSpec) -> None:
         cfg = self.config
@@ -131,12 +143,8 @@ class CarryEnv(DeliveryEnv):
 
     def _reset_task(self, ids, qpos, qvel) -> None:
         cfg, n = self.config, len(ids)
-        source = self._around(np.zeros((n, 2)), cfg.source_distance)
-        target = self._around(source, cfg.target_distance)
-        crowded = np.flatnonzero(np.linalg.norm(target, axis=1) < cfg.source_distance[0])
-        while len(crowded):  # a target table on the character: draw it again
-            target[crowded] = self._around(source[crowded], cfg.target_distance)
-            crowded = crowded[np.linalg.norm(target[crowded], axis=1) < cfg.source_distance[0]]
+        source = self._clear_of_character(self._around(np.zeros((n, 2)), cfg.source_distance), self.clearance)
+        target = self._clear_of_character(self._around(source, cfg.target_distance), self.clearance)
         yaw = self.rng.uniform(0.0, 2.0 * np.pi, size=(n, 2))
         self._mocap_pos[ids, self._source, :2], self._mocap_pos[ids, self._source, 2] = source, 0.0
         self._mocap_pos[ids, self._target, :2], self._mocap_pos[ids, self._target, 2] = target, 0.0

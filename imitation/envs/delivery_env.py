@@ -20,12 +20,18 @@ TERMS = ("r_cv", "r_cp", "r_bv", "r_bp")
 @dataclass(frozen=True)
 class DeliveryConfig(TransferConfig):
     """``TransferConfig``'s fields (episode_seconds 30 s: to walk up to 10 m to the object and
-    10 m on with it), and: target_speed (m/s) and near (m) of ``delivery_terms``; weights of
-    (r_cv, r_cp, r_bv, r_bp); scales: their exponents' constants (m^-2 or (m/s)^-2)."""
+    10 m on with it), and: target_speed (m/s, the paper's v^ = 1) and near (m) of
+    ``delivery_terms``; weights of (r_cv, r_cp, r_bv, r_bp); scales: their exponents' constants
+    (m^-2 or (m/s)^-2). Each task sets weights and scales to the paper's (section D).
+
+    ``near`` 0 is the paper's form of r_cv and r_bv. Above 0 it is our option (off by default):
+    within ``near`` of the object (target) r_cv (r_bv) is 1, since there is no farther to go;
+    in the paper's form a character standing still on the target with the ball earns r_bv =
+    exp(-1) and is paid to push it on (the README measures what the option changes)."""
 
     episode_seconds: float = 30.0
     target_speed: float = 1.0
-    near: float = 0.5
+    near: float = 0.0
     weights: tuple[float, float, float, float] = (0.25, 0.25, 0.25, 0.25)
     scales: tuple[float, float, float, float] = (1.5, 0.5, 1.0, 0.5)
 
@@ -72,8 +78,8 @@ def delivery_terms(com: np.ndarray, com_velocity: np.ndarray, obj: np.ndarray, o
     obj_velocity (N, 2) the object's position and horizontal velocity; target (N, K): where the
     object must go, compared with obj[:, :K] in r_bp (K = 3 for a box on a table, 2 for a ball
     on the ground). u_o, u_t: horizontal unit directions from the centre of mass to the object
-    and from the object to the target; metres, m/s. Only reaching the object and the target
-    counts beyond ``near`` (m, horizontally): within it r_cv, r_bv are 1, since there is no
+    and from the object to the target; metres, m/s. With ``near`` > 0 (m, horizontally; 0 is
+    the paper's form) r_cv (r_bv) is 1 within ``near`` of the object (target): there is no
     farther to go (a character standing on the target with the ball would otherwise be paid to
     push it away)."""
     c_cv, c_cp, c_bv, c_bp = scales

@@ -13,7 +13,8 @@ the root's heading. The reward (in [0, 1]) is the paper's
 with u = (cos theta, sin theta) and v_com the character's horizontal centre-of-mass velocity
 over the step (displacement / dt, as ``DirectionEnv``), theta the heading the policy saw.
 Start states, termination and resets are ``TransferEnv``'s (a fall: any body but the feet on
-the ground). Defined for the humanoid and the biped.
+the ground). Defined for the humanoid, the biped and the T-Rex. The paper (section D): Delta theta ~
+U(-0.15, 0.15) rad a step, r = exp(-4 (u . v_com - 1)^2).
 """
 from __future__ import annotations
 
@@ -31,9 +32,9 @@ class HeadingConfig(TransferConfig):
     heading; max_turn: the largest change of the heading per control step (rad);
     speed_weight: the reward's scale on the squared speed error ((m/s)^-2)."""
 
-    target_speed: float = 1.0
-    max_turn: float = 0.15
-    speed_weight: float = 4.0
+    target_speed: float = 1.0  # section D: v^ = 1 m/s
+    max_turn: float = 0.15  # section D: Delta theta ~ U(-0.15, 0.15) rad per step
+    speed_weight: float = 4.0  # section D: exp(-4 (u . v_com - v^)^2)
 
 
 def heading_reward(speed_along: np.ndarray, target_speed: float, speed_weight: float) -> np.ndarray:

@@ -21,7 +21,7 @@ import numpy as np
 from .base import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ, BatchEnv
 from .features import body_features, heading, placed_features
 from .pd_targets import PDTargets
-from .reference import aligned, aligned_root, aligned_state, build_reference, load_motions
+from .reference import aligned, aligned_root, aligned_state, build_reference, load_motions, sample_starts
 from .reward import RewardConfig, imitation_reward
 
 
@@ -89,13 +89,6 @@ class ImitationEnv(BatchEnv):
     def _rows(self, ahead: int = 0) -> np.ndarray:
         return self.ref.start[self.clip] + self.frame + ahead
 
-    def _sample_starts(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Clips uniformly, then start frames uniformly among those with a step and its two-frame
-        goal after them (0 .. length - 4)."""
-        clips = self.rng.integers(0, self.ref.num_clips, size=n)
-        frames = (self.rng.random(n) * (self.ref.length[clips] - 3)).astype(np.int64)
-        return clips, frames
-
     def _reset_envs(self, ids: np.ndarray, starts: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Reference state initialisation of ``ids`` (at ``starts``, clips and frames, or drawn).
         Their simulations get the reference state without a kinematics pass: the reference's
@@ -103,7 +96,7 @@ class ImitationEnv(BatchEnv):
         everything from the state anyway."""
         if len(ids) == 0:
             return
-        self.clip[ids], self.frame[ids] = self._sample_starts(len(ids)) if starts is None else starts
+        self.clip[ids], self.frame[ids] = sample_starts(self.ref, self.rng, len(ids)) if starts is None else starts
         self.yaw[ids] = 0.0
         self.offset[ids] = 0.0
         self.steps[ids] = 0
@@ -118,7 +111,7 @@ class ImitationEnv(BatchEnv):
         if len(ids) == 0:
             return
         rows = self._rows()[ids]
-        self._jump(ids, *self._sample_starts(len(ids)), anchor_rows=rows)
+        self._jump(ids, *sample_starts(self.ref, self.rng, len(ids)), anchor_rows=rows)
 
     def _wrap(self, ids: np.ndarray) -> None:
         """Cyclic clips of ``ids`` at their end start over, from their first frame placed where

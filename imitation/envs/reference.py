@@ -113,6 +113,14 @@ def build_reference(character: Character, motions: list[CharacterMotion], contro
                      loop=np.array([bool(m.loop) for m in motions]))
 
 
+def sample_starts(ref: Reference, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(clips (n,), frames (n,)) of reference state initialisation: clips uniformly, then start
+    frames uniformly among those with a step and its two-frame goal after them (0 .. length - 4)."""
+    clips = rng.integers(0, ref.num_clips, size=n)
+    frames = (rng.random(n) * (ref.length[clips] - 3)).astype(np.int64)
+    return clips, frames
+
+
 def aligned(ref: Reference, rows: np.ndarray, yaw: np.ndarray, offset: np.ndarray) -> dict[str, np.ndarray]:
     """Reference rows (N,) placed in environment worlds: turned by ``yaw`` (N,) about +z and
     shifted horizontally by ``offset`` (N, 2). Returns xpos, xquat, linvel, angvel, com and

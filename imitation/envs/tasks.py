@@ -116,10 +116,10 @@ register_task(Task("direction", ("ant",), "imitation.envs.direction_env:Directio
 register_task(Task("holdout", ("ant",), "imitation.envs.direction_env:DirectionEnv", transfer=True,
                    gym_id="primo/Holdout-v0", config="imitation.envs.direction_env:HOLDOUT",
                    description="the Ant runs in a held-out direction, from [3 pi / 2, 2 pi]"))
-register_task(Task("heading", ("humanoid", "biped"), "imitation.envs.heading_env:HeadingEnv", transfer=True,
+register_task(Task("heading", ("humanoid", "biped", "trex"), "imitation.envs.heading_env:HeadingEnv", transfer=True,
                    gym_id="primo/Heading-v0",
                    description="run at 1 m/s in a target heading that turns by up to 0.15 rad a step"))
-register_task(Task("carry", ("humanoid",), "imitation.envs.carry_env:CarryEnv", transfer=True,
+register_task(Task("carry", ("humanoid", "biped"), "imitation.envs.carry_env:CarryEnv", transfer=True,
                    gym_id="primo/Carry-v0", description="carry a 5 kg box from a source table to a target table"))
-register_task(Task("dribble", ("humanoid",), "imitation.envs.dribble_env:DribbleEnv", transfer=True,
+register_task(Task("dribble", ("humanoid", "biped", "trex"), "imitation.envs.dribble_env:DribbleEnv", transfer=True,
                    gym_id="primo/Dribble-v0", description="dribble a soccer ball to a target on the ground"))

@@ -10,9 +10,12 @@ never a fall), draws its goal at reset (``_reset_task``), observes ``goal`` (N, 
 character's heading frame (``_goal``), and rewards each step (``_reward_terms``, each term and
 the reward in [0, 1]).
 
-Episodes start in the character's default pose (the model's ``qpos0``, z-up, facing +x) with
-uniform noise of +-``reset_noise`` rad on the hinge angles (kept within their ranges) and
-normal noise of scale ``reset_noise`` rad/s on the hinge velocities (the root at rest), lowered
+Episodes start (``start="default"``) in the character's default pose (the model's ``qpos0``,
+z-up, facing +x at the origin) with uniform noise of +-``reset_noise`` rad on the hinge angles
+(kept within their ranges) and normal noise of scale ``reset_noise`` rad/s on the hinge
+velocities (the root at rest), or (``start="reference"``) in a reference state of the
+pre-training corpus ``clips``: a random frame of a random clip, as in pre-training (its pose
+and velocities, turned and moved so that the root faces +x at the origin). Either is lowered
 so that the lowest geom of the character touches the ground. An episode ends (terminated) when a body
 other than the feet touches the ground (``Simulation.ground_contact``), when MuJoCo fails in
 that simulation, on a non-finite action or state; it is truncated at ``episode_seconds``.
@@ -26,11 +29,14 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from motion import quaternion as quat
 from motion.characters import geom_z_extent
+from motion.characters import load as load_character
 
 from .base import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ, BatchEnv
-from .features import heading, state_features
+from .features import heading, state_features, yaw_quat
 from .pd_targets import PDTargets
+from .reference import aligned_state, build_reference, load_motions, sample_starts
 
 
 @dataclass(frozen=True)
@@ -38,13 +44,18 @@ class TransferConfig:
     """control_hz, physics_hz: policy and simulation rates (Hz; the imitation task's, at which
     the primitives were trained). episode_seconds: time limit (s). action_scale: PD targets as
     on the imitation task (``PDTargets``). reset_noise: start-state noise (rad on hinge angles,
-    rad/s on hinge velocities). nthread: the batch's threads (0: all CPUs)."""
+    rad/s on hinge velocities) of the default start. start: "default" (the default pose) or
+    "reference" (reference states of ``clips``, files or ``CharacterMotion``s of the
+    character: the primitive set's pre-training corpus). nthread: the batch's threads (0: all
+    CPUs)."""
 
     control_hz: float = DEFAULT_CONTROL_HZ
     physics_hz: float = DEFAULT_PHYSICS_HZ
     episode_seconds: float = 20.0
     action_scale: float = 1.0
     reset_noise: float = 0.02
+    start: str = "default"
+    clips: tuple = ()
     nthread: int = 0
 
 
@@ -81,6 +92,7 @@ class TransferEnv(BatchEnv, ABC):
         self._max_steps = int(round(cfg.episode_seconds * cfg.control_hz))
         self._geom_xpos, self._geom_xmat = self.sim.data("geom_xpos"), self.sim.data("geom_xmat")
         self.steps = np.zeros(num_envs, dtype=np.int64)
+        self._reference = self._start_reference(character, cfg)
 
     # --- what a task defines ----------------------------------------------------------------
 
@@ -111,7 +123,24 @@ class TransferEnv(BatchEnv, ABC):
 
     # --- resets -----------------------------------------------------------------------------
 
+    def _start_reference(self, character: str, cfg: TransferConfig):
+        """The reference corpus of ``start="reference"`` (None for the default start)."""
+        if cfg.start == "default":
+            if cfg.clips:
+                raise ValueError('clips are the reference states of start="reference"; the default start takes none')
+            return None
+        if cfg.start != "reference":
+            raise ValueError(f'start must be "default" or "reference", not {cfg.start!r}')
+        if not cfg.clips:
+            raise ValueError('start="reference" needs the clips to start from (the primitive set\'s corpus)')
+        plain = load_character(character)
+        if plain.model.nq != self._hinge_qpos.max() + 1 or plain.model.nv != self._hinge_dof.max() + 1:
+            raise RuntimeError("the character's coordinates must come first in the task's model")
+        return build_reference(plain, load_motions(plain, list(cfg.clips), cfg.control_hz), cfg.control_hz)
+
     def _start_states(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        if self._reference is not None:
+            return self._reference_states(n)
         s = self.config.reset_noise
         qpos = np.tile(self.model.qpos0, (n, 1))
         noisy = qpos[:, self._hinge_qpos] + self.rng.uniform(-s, s, size=(n, len(self._hinge_qpos)))
@@ -119,6 +148,41 @@ class TransferEnv(BatchEnv, ABC):
         qvel = np.zeros((n, self.model.nv))
         qvel[:, self._hinge_dof] = s * self.rng.standard_normal((n, len(self._hinge_dof)))
         return qpos, qvel
+
+    def _reference_states(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(qpos (n, nq), qvel (n, nv)): reference states drawn as in pre-training, turned and
+        moved so that each root faces +x at the origin; the scene's coordinates at rest."""
+        ref = self._reference
+        clips, frames = sample_starts(ref, self.rng, n)
+        rows = ref.start[clips] + frames
+        yaw = -heading(ref.xquat[rows, 0])
+        placed = quat.rotate(yaw_quat(yaw), ref.qpos[rows, 0:3])
+        char_q, char_v = aligned_state(ref, rows, yaw, -placed[:, :2], 0, 0)
+        qpos, qvel = np.tile(self.model.qpos0, (n, 1)), np.zeros((n, self.model.nv))
+        qpos[:, :char_q.shape[1]], qvel[:, :char_v.shape[1]] = char_q, char_v
+        return qpos, qvel
+
+    def footprint(self, height: float) -> float:
+        """How far (m, horizontally) from its root the character reaches with the geoms that come
+        lower than ``height`` (m) above the ground, standing in the default pose (bounding
+        spheres): an object of that height placed nearer would start inside the character."""
+        data = mujoco.MjData(self.model)
+        mujoco.mj_kinematics(self.model, data)
+        geoms = self._character_geoms
+        low = geom_z_extent(self.model, data)[0][geoms]
+        below = geoms[low - low.min() < height]
+        reach = np.linalg.norm(data.geom_xpos[below, :2] - data.xpos[1, :2], axis=1) + self.model.geom_rbound[below]
+        return float(reach.max())
+
+    def _clear_of_character(self, points: np.ndarray, clearance: float) -> np.ndarray:
+        """(k, 2) ``points`` (world frame, m) nearer than ``clearance`` to the character (at the
+        origin at reset) moved out along their direction to ``clearance``; the rest unchanged."""
+        distance = np.linalg.norm(points, axis=1)
+        near = distance < clearance
+        out = points.copy()
+        out[near] *= (clearance / np.maximum(distance[near], 1e-12))[:, None]
+        out[near & (distance < 1e-12)] = (clearance, 0.0)  # no direction to keep: ahead of it
+        return out
 
     def _reset_envs(self, ids: np.ndarray) -> None:
         if len(ids) == 0:
