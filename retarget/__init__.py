@@ -52,10 +52,11 @@ def retarget_with_quality(clip: Clip, character: str | Character = "humanoid", j
     if char.name == "biped":
         human, quality = retarget_with_quality(clip, "humanoid", joint_map, fps, units, up)
         return drop_joints(human, to=char), quality
-    roles = joint_maps.resolve(clip.skeleton, joint_map or joint_maps.guess_preset(clip.skeleton))
+    role_map = joint_maps.resolve(clip.skeleton, joint_map or joint_maps.guess_preset(clip.skeleton))
+    roles = role_map.points
     src = prepare(without_reference_pose(clip), units, up).resample(fps)
-    positions = src.global_positions()
-    check_bones(positions, roles, clip.joint_names)
+    positions = joint_maps.points(src, role_map)
+    check_bones(positions, roles, role_map.point_names)
     positions *= character_leg_length(char) / leg_length(positions, roles)
     qpos, limit_excess = solve_humanoid(char, positions, roles)
     # One vertical shift for the whole clip: the lowest foot point meets the ground in a typical
@@ -70,7 +71,7 @@ def retarget_with_quality(clip: Clip, character: str | Character = "humanoid", j
     targets["neck#head"] = positions[:, roles["head"]]
     lateral = positions[:, roles["left_hip"]] - positions[:, roles["right_hip"]]
     source_forward = np.cross(lateral, np.array([0.0, 0.0, 1.0]))
-    quality = measure(char, fk, fps, targets, source_forward, limit_excess)
+    quality = measure(char, fk, fps, targets, source_forward, limit_excess, role_map.map_name, role_map.toe_notes)
     motion = CharacterMotion(char.name, qpos, finite_difference_qvel(char.model, qpos, fps), fps, clip.name, clip.loop)
     return motion, quality
 

@@ -67,9 +67,10 @@ def _rot_about(axis: np.ndarray, angle: float | np.ndarray) -> np.ndarray:
 
 def solve_humanoid(character: Character, positions: np.ndarray,
                    roles: dict[str, int]) -> tuple[np.ndarray, dict[str, float]]:
-    """qpos (F, nq) of the humanoid for source joint ``positions`` (F, J, 3) already in
+    """qpos (F, nq) of the humanoid for source point ``positions`` (F, P, 3) already in
     metres, z-up and scaled to the character (the root height is not yet set to the ground),
-    and per hinge the largest amount (radians) by which its range clipped the source."""
+    and per hinge the largest amount (radians) by which its range clipped the source.
+    ``roles``: role -> point index; a foot without its toe role is kept flat."""
     P = {role: positions[:, j] for role, j in roles.items()}
     model = character.model
     F = len(positions)
@@ -101,13 +102,18 @@ def solve_humanoid(character: Character, positions: np.ndarray,
     set_hinges("neck", chest, _align(P["head"] - P["neck"], chest[..., 1], UP, LEFT))
 
     for side in ("left", "right"):
-        hip, knee, ankle, toe = (P[f"{side}_{r}"] for r in ("hip", "knee", "ankle", "toe"))
+        hip, knee, ankle = (P[f"{side}_{r}"] for r in ("hip", "knee", "ankle"))
         thigh, shin = knee - hip, ankle - knee
-        pitch = foot_pitch(ankle, toe)
-        # The foot's lateral axis from shin and foot; its flat forward direction undoes the pitch.
-        foot = toe - ankle
-        foot_lateral = _normalize(np.cross(-shin, foot))
-        flat_forward = (_rot_about(foot_lateral, -pitch) @ foot[..., None])[..., 0]
+        if f"{side}_toe" in P:
+            toe = P[f"{side}_toe"]
+            pitch = foot_pitch(ankle, toe)
+            # The foot's lateral axis from shin and foot; its flat forward direction undoes the pitch.
+            foot = toe - ankle
+            foot_lateral = _normalize(np.cross(-shin, foot))
+            flat_forward = (_rot_about(foot_lateral, -pitch) @ foot[..., None])[..., 0]
+        else:
+            # No toe to say where the foot points: flat on the ground along the pelvis' heading.
+            flat_forward = np.cross(hips_lateral, UP)
         leg_lateral = _bend_lateral(thigh, shin, np.cross(flat_forward, thigh), flip=False)
         thigh_world = set_hinges(f"{side}_hip", root, _align(thigh, leg_lateral, DOWN, LEFT))
         shin_world = set_hinges(f"{side}_knee", thigh_world, _align(shin, thigh_world[..., 1], DOWN, LEFT))
@@ -147,11 +153,12 @@ def limited_angles(q: np.ndarray, axes: np.ndarray, ranges: np.ndarray) -> tuple
 
 
 def check_bones(positions: np.ndarray, roles: dict[str, int], names: tuple[str, ...]) -> None:
-    """Refuse a map whose bones have no length (two roles on one point): no direction to align."""
+    """Refuse a map whose bones have no length (two roles on one point): no direction to align.
+    ``names``: of the points ``roles`` indexes."""
     bones = [("pelvis", "chest"), ("chest", "neck"), ("neck", "head")] + [
         (f"{s}_{a}", f"{s}_{b}") for s in ("left", "right")
         for a, b in (("hip", "knee"), ("knee", "ankle"), ("ankle", "toe"), ("shoulder", "elbow"), ("elbow", "wrist"))]
-    for a, b in bones:
+    for a, b in (bone for bone in bones if bone[1] in roles):
         if np.median(np.linalg.norm(positions[:, roles[b]] - positions[:, roles[a]], axis=-1)) < 1e-6:
             raise ValueError(f"roles {a} ({names[roles[a]]}) and {b} ({names[roles[b]]}) are at the same point: "
                              "map one of them to another joint")
