@@ -82,6 +82,15 @@ def motion_from_file(path: str | Path, character: Character, fps: float = 30.0) 
     .npz) retargeted at ``fps``. The biped also takes the humanoid's motions (character-motion
     .npz or keyframes in the humanoid's layout): the paper's biped clips are the humanoid's
     with the upper body dropped (``drop_joints``)."""
+    return motion_from_file_with_quality(path, character, fps)[0]
+
+
+def motion_from_file_with_quality(path: str | Path, character: Character, fps: float = 30.0,
+                                  joint_map: str | Path | None = None, units: str | float | None = None,
+                                  up: str | None = None, layout: str | None = None
+                                  ) -> tuple[CharacterMotion, Quality | None]:
+    """``motion_from_file`` and the quality report (None where no mocap was retargeted).
+    joint_map, units, up: as ``retarget``; layout: of a keyframe file, when not the character's."""
     import motion
     from motion.characters.character_motion import is_character_motion
 
@@ -91,23 +100,23 @@ def motion_from_file(path: str | Path, character: Character, fps: float = 30.0) 
     if is_character_motion(path):
         loaded = CharacterMotion.load(path)
         if character.name == "biped" and loaded.character == "humanoid":
-            return drop_joints(loaded, character)
+            return drop_joints(loaded, character), None
         loaded.check_for(character)
-        return loaded
+        return loaded, None
     kind = motion.formats.format_of(path)  # an unknown extension fails before any work
     # A keyframe file is in the character's own layout (a T-Rex clip has 72 numbers a frame).
-    layout = character.layout.name if character.layout is not None else "humanoid"
+    own = layout or (character.layout.name if character.layout is not None else "humanoid")
     try:
-        clip = motion.load(path, layout=layout)
+        clip = motion.load(path, layout=own)
     except motion.MotionFormatError as own_layout:
-        if character.name != "biped" or kind != "keyframes":
+        if character.name != "biped" or kind != "keyframes" or layout is not None:
             raise
         try:
             humanoid = motion.load(path, layout="humanoid")
         except motion.MotionFormatError:
             raise own_layout from None
-        return drop_joints(retarget(humanoid, chars.load("humanoid"), fps=fps), character)
-    return retarget(clip, character, fps=fps)
+        return drop_joints(retarget(humanoid, chars.load("humanoid"), fps=fps), character), None
+    return retarget_with_quality(clip, character, joint_map, fps, units, up)
 
 
 def without_reference_pose(clip: Clip, jump: float = 10.0) -> Clip:
@@ -143,4 +152,5 @@ def drop_joints(motion: CharacterMotion, to: str | Character = "biped") -> Chara
     return CharacterMotion(target.name, qpos, qvel, motion.fps, motion.source, motion.loop)
 
 
-__all__ = ["retarget", "retarget_with_quality", "drop_joints", "motion_from_file", "Quality", "joint_maps"]
+__all__ = ["retarget", "retarget_with_quality", "drop_joints", "motion_from_file", "motion_from_file_with_quality",
+           "Quality", "joint_maps"]

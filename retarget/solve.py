@@ -111,13 +111,15 @@ def solve_humanoid(character: Character, positions: np.ndarray,
             foot = toe - ankle
             foot_lateral = _normalize(np.cross(-shin, foot))
             flat_forward = (_rot_about(foot_lateral, -pitch) @ foot[..., None])[..., 0]
+            foot_up = -shin  # the foot rolls sideways with the shin
         else:
             # No toe to say where the foot points: flat on the ground along the pelvis' heading.
             flat_forward = np.cross(hips_lateral, UP)
+            foot_up = np.broadcast_to(UP, flat_forward.shape)
         leg_lateral = _bend_lateral(thigh, shin, np.cross(flat_forward, thigh), flip=False)
         thigh_world = set_hinges(f"{side}_hip", root, _align(thigh, leg_lateral, DOWN, LEFT))
         shin_world = set_hinges(f"{side}_knee", thigh_world, _align(shin, thigh_world[..., 1], DOWN, LEFT))
-        set_hinges(f"{side}_ankle", shin_world, _align(flat_forward, -shin, FORWARD, UP))
+        set_hinges(f"{side}_ankle", shin_world, _align(flat_forward, foot_up, FORWARD, UP))
 
         shoulder, elbow, wrist = (P[f"{side}_{r}"] for r in ("shoulder", "elbow", "wrist"))
         upper, fore = elbow - shoulder, wrist - elbow

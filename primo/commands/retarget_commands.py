@@ -93,9 +93,8 @@ def run_retarget(args) -> int:
 
 
 def _retarget_file(path: Path, target: Character, args) -> tuple[CharacterMotion, Quality | None]:
-    layout = args.layout or (target.layout.name if target.layout is not None else "humanoid")
-    clip = motion.load(path, layout=layout)
-    return retarget.retarget_with_quality(clip, target, args.joint_map, args.fps, args.units, args.up)
+    return retarget.motion_from_file_with_quality(path, target, args.fps, args.joint_map, args.units, args.up,
+                                                  args.layout)
 
 
 # --- a folder -------------------------------------------------------------------------------
