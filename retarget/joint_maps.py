@@ -23,8 +23,7 @@ from motion import Clip, Skeleton
 SIDES = ("left", "right")
 LIMB_ROLES = ("hip", "knee", "ankle", "toe", "shoulder", "elbow", "wrist")
 ROLES = ("pelvis", "chest", "neck", "head") + tuple(f"{s}_{r}" for s in SIDES for r in LIMB_ROLES)
-TOE_ROLES = ("left_toe", "right_toe")
-REQUIRED_ROLES = tuple(r for r in ROLES if r not in TOE_ROLES)
+TOE_ROLES = ("left_toe", "right_toe")  # optional: see the module docstring
 
 
 def _sided(left: dict[str, list[str]], mark: tuple[str, str] = ("Left", "Right")) -> dict[str, list[str]]:
@@ -55,7 +54,7 @@ PRESETS: dict[str, dict[str, list[str]]] = {
     },
     # Bandai Namco Research Motion datasets: a static joint_Root above Hips, sides as _L/_R suffixes.
     # Chest (where the clavicles start) is the chest: it stands as far above the hips as the
-    # humanoid's chest above its root, and is 16 cm below Neck (cgspeed's Spine1 is not).
+    # humanoid's chest above its root, 16 cm below Neck (unlike cgspeed's Spine1, at Neck's point).
     "bandai": {
         "pelvis": ["Hips"], "chest": ["Chest"], "neck": ["Neck"], "head": ["Head"],
         **_sided({"hip": ["UpperLeg_L"], "knee": ["LowerLeg_L"], "ankle": ["Foot_L"], "toe": ["Toes_L"],
@@ -130,8 +129,9 @@ class RoleMap:
     """Where each role's point is in a source skeleton.
 
     points: role -> index into the skeleton's points, its ``num_joints`` joints (0..J-1) then
-        its End Sites (J + e), as ``points`` lays them out. A toe role is absent when the skeleton has neither
-        a toe joint nor an End Site on that foot: the solver then keeps the foot flat.
+        its End Sites (J + e), as ``points`` lays them out. A toe role is absent when the
+        skeleton has neither a toe joint nor an End Site on that foot: the solver then keeps
+        the foot flat.
     point_names: (J + E,) names for messages: the joints', then "<joint>'s End Site".
     toe_notes: one line per toe not taken from a toe joint, saying where it came from.
     """

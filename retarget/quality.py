@@ -16,10 +16,10 @@ CONTACT_HEIGHT = 0.02  # metres: a foot this close to the ground counts as in co
 class Quality:
     """end_effector_error_*: metres between the character's feet, hands and head and the scaled
     source's. foot_penetration: deepest a foot goes below the ground (m). foot_skating: mean
-    horizontal speed of the point a foot stands on while in contact (m/s, ``sole_slip``). limit_clipped: hinges whose
-    range clipped the source, with the largest excess (rad). heading_change vs
-    source_heading_change: root yaw change over the clip (rad). joint_map: the map used;
-    notes: what it could not map as named (a toe from an End Site, or dropped)."""
+    horizontal speed of the point a foot stands on while in contact (m/s, ``sole_slip``).
+    limit_clipped: hinges whose range clipped the source, with the largest excess (rad).
+    heading_change vs source_heading_change: root yaw change over the clip (rad). joint_map: the
+    map used; notes: what it could not map as named (a toe from an End Site, or dropped)."""
 
     frames: int
     end_effector_error_mean: float
@@ -50,7 +50,8 @@ class Quality:
         heading_error = abs(self.heading_change - self.source_heading_change)
         if heading_error > t.heading_error:
             out.append(f"heading change {np.degrees(self.heading_change):.1f} deg, source "
-                       f"{np.degrees(self.source_heading_change):.1f} deg (off by > {np.degrees(t.heading_error):.0f} deg)")
+                       f"{np.degrees(self.source_heading_change):.1f} deg "
+                       f"(off by > {np.degrees(t.heading_error):.0f} deg)")
         worst = max(self.limit_clipped.items(), key=lambda kv: kv[1], default=("", 0.0))
         if worst[1] > t.limit_excess:
             out.append(f"joint limit clipped {worst[0]} by {worst[1]:.2f} rad > {t.limit_excess:.2f} rad")
@@ -101,7 +102,8 @@ def foot_bottoms(character: Character, fk: dict[str, np.ndarray]) -> np.ndarray:
     return np.stack([lo[:, body == character.body_id(f)].min(axis=1) for f in character.feet], axis=1)
 
 
-def sole_slip(character: Character, foot: str, fk: dict[str, np.ndarray], flat: float = np.sin(np.radians(5.0))) -> np.ndarray:
+def sole_slip(character: Character, foot: str, fk: dict[str, np.ndarray],
+              flat: float = np.sin(np.radians(5.0))) -> np.ndarray:
     """(F - 1,) horizontal distance (m) that the lowest point of ``foot``'s first geom at frame t
     moves by frame t + 1: the slip of the point the foot stands on, so a foot rolling over its
     heel or toe does not count as sliding (the ankle above it moves while the edge stays put).

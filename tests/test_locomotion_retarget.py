@@ -49,7 +49,8 @@ def bvh_header(joints: list[tuple[str, str | None]]) -> str:
         lines.append(f"{pad}}}")
 
     joint(children[None][0], 0)
-    return "HIERARCHY\n" + "\n".join(lines) + f"\nMOTION\nFrames: 1\nFrame Time: 0.0333333\n{' '.join(['0'] * channels)}\n"
+    frame = " ".join(["0"] * channels)
+    return "HIERARCHY\n" + "\n".join(lines) + f"\nMOTION\nFrames: 1\nFrame Time: 0.0333333\n{frame}\n"
 
 
 def chain(*names: str, parent: str | None = None) -> list[tuple[str, str | None]]:

@@ -223,7 +223,8 @@ def _write_report(path: Path, results: list[ClipResult]) -> None:
         q = r.quality
         metrics = ["", "", "", "", "", "", ""] if q is None else [
             f"{q.end_effector_error_mean:.4f}", f"{q.end_effector_error_max:.4f}", f"{q.foot_penetration:.4f}",
-            f"{q.foot_skating:.4f}", f"{math.degrees(q.heading_change):.2f}", f"{math.degrees(q.source_heading_change):.2f}",
+            f"{q.foot_skating:.4f}", f"{math.degrees(q.heading_change):.2f}",
+            f"{math.degrees(q.source_heading_change):.2f}",
             f"{max(q.limit_clipped.values(), default=0.0):.4f}"]
         w.writerow([r.input.name, r.status, int(r.written), q.joint_map if q else "", r.frames, f"{r.seconds:.3f}",
                     *metrics, " | ".join(q.notes) if q else "", r.reason])
