@@ -76,7 +76,8 @@ def test_running_norm_matches_batch_statistics():
 def test_presets_load_and_unknown_key_errors(tmp_path):
     mcp = load_preset("mcp_humanoid")
     assert (mcp.batch_size, mcp.minibatch, mcp.optimizer, mcp.momentum) == (4096, 256, "sgd", 0.9)
-    assert (mcp.gamma, mcp.lam, mcp.clip, mcp.policy_lr, mcp.value_lr) == (0.95, 0.95, 0.02, 2e-5, 1e-2)
+    # Table 5's humanoid column: 1e-5 (2e-5 is the biped's); every preset's numbers: test_models.py
+    assert (mcp.gamma, mcp.lam, mcp.clip, mcp.policy_lr, mcp.value_lr) == (0.95, 0.95, 0.02, 1e-5, 1e-2)
     assert mcp.policy == "mcp" and mcp.policy_options == {"k": 8}
     assert load_preset("scratch_humanoid").policy == "scratch"
     fast = load_preset("fast")

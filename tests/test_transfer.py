@@ -53,7 +53,7 @@ def test_bad_requests_name_their_field(primitive_set, change, field):
 
 
 def test_a_good_request_returns_the_sets_manifest(primitive_set):
-    manifest = validate_request("heading", primitive_set, "gating", 100, "transfer", {"num_envs": 8})
+    manifest = validate_request("heading", primitive_set, "gating", 100, "mcp_transfer_humanoid", {"num_envs": 8})
     assert manifest["character"] == "humanoid" and manifest["k"] == 4
 
 
@@ -126,10 +126,10 @@ def test_stop_then_resume_equals_a_straight_run(primitive_set, gating_run, tmp_p
 
 def test_transfer_config_overrides_apply(primitive_set):
     from imitation.learning.transfer_request import transfer_config
-    cfg = transfer_config("transfer", {"num_envs": 8, "policy_lr": 1e-4, "epochs": 2.0}, 1000, 7, 4)
+    cfg = transfer_config("mcp_transfer_humanoid", {"num_envs": 8, "policy_lr": 1e-4, "epochs": 2.0}, 1000, 7, {"k": 4})
     assert (cfg.num_envs, cfg.policy_lr, cfg.epochs, cfg.gamma, cfg.seed, cfg.budget) == (8, 1e-4, 2, 0.99, 7, 1000)
     assert cfg.policy_options == {"k": 4}
-    preset = dataclasses.asdict(transfer_config("transfer", None, 1000, 7, 4))   # what is not overridden stays
+    preset = dataclasses.asdict(transfer_config("mcp_transfer_humanoid", None, 1000, 7, {"k": 4}))   # what is not overridden stays
     assert {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("num_envs", "policy_lr", "epochs")} == \
         {k: v for k, v in preset.items() if k not in ("num_envs", "policy_lr", "epochs")}
     assert (preset["num_envs"], preset["policy_lr"]) != (8, 1e-4)

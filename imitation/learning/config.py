@@ -20,6 +20,9 @@ MAX_BATCH = 2 ** 20
 POLICIES: dict[str, str] = {
     "mcp": "imitation.learning.policies:MCPPolicy",
     "scratch": "imitation.learning.policies:ScratchPolicy",
+    "finetune": "imitation.learning.policies:FinetunePolicy",
+    "moe": "imitation.learning.policies:MOEPolicy",
+    "latent": "imitation.learning.policies:LatentPolicy",
 }
 
 

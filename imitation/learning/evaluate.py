@@ -56,7 +56,7 @@ def load_primitive_set(path: str | Path) -> tuple[Actor, dict]:
     from .primitive_set import composed_policy, load_pretrain_gating
     gating = load_pretrain_gating(path)
     goal_norm = RunningNorm.from_tensors(gating, "goal_norm.")
-    policy, state_norm, manifest = composed_policy(path, goal_norm.mean.shape[0], gating=gating)
+    policy, state_norm, manifest = composed_policy(path, goal_norm.mean.shape[0], gating=gating, pretraining=True)
     return deterministic_actor(policy, state_norm, goal_norm), manifest
 
 

@@ -1,15 +1,36 @@
-"""Policies for the imitation and transfer tasks, chosen by name (``build``).
+"""Policies for the imitation and transfer tasks, chosen by name (``build``): the paper's models
+(its supplement, section E).
 
-A policy maps (state (B, S), goal (B, G)) to a diagonal Gaussian over actions (B, A) and has a
-value function V(s, g). ``mcp`` is the paper's multiplicative compositional policy (Figure 3):
-k Gaussian primitives that see only the state, composed by a gating network w(s, g) in
-[0, 1]^k; ``scratch`` the paper's baseline, one Gaussian MLP with a fixed diagonal sigma.
-Further baselines (finetune with input injection, hierarchical, option-critic, mixture of
-experts, latent space) register the same way (a class here, a line in ``config.POLICIES``) and
-the trainer needs no change.
+A policy maps (state (B, S), goal (B, G)) to an action distribution over (B, A) and has a value
+function V(s, g) (parameters ``value_net*``, a (1024, 512) ReLU MLP on (s, g) in every model).
+
+- ``mcp``: multiplicative compositional policy (Figure 3): k Gaussian primitives that see only
+  the state, composed by a gating network w(s, g) in [0, 1]^k (Eq. 11).
+- ``scratch``: one Gaussian MLP (1024, 512) on (s, g), fixed diagonal sigma (E.2).
+- ``finetune``: the Scratch network pre-trained by imitation; for a transfer task with other goal
+  inputs it is rebuilt with ``pretrain_goal_size`` and the new goal enters by input injection (E.3).
+- ``moe``: mixture of experts (Eq. 1): k Gaussian primitives on a shared trunk that sees only the
+  state, a softmax gating network w(s, g); the action density is the Gaussian mixture (E.6).
+- ``latent``: an encoder q(w | g) (pre-training) or q'(w | s, g) (transfer) to an 8-D Gaussian
+  latent, KL-regularised to N(0, I), and a policy pi(a | s, w), reparameterised (E.7).
+
+The PPO loop's contract, the same for every model: ``policy(state, goal, noise=None)`` returns a
+distribution with ``mean`` (the deterministic action), ``log_prob``, ``entropy``, ``sample`` and
+``penalty`` (a scalar added to the loss: the latent model's beta KL, 0 elsewhere). A model with a
+``noise_size`` > 0 is handed standard-normal noise (B, noise_size) that the loop draws from its
+seeded generator and keeps with the sample, so the update re-evaluates the same reparameterised
+draw; ``noise=None`` means the noise's mean (zero), the deterministic policy.
+
+What transfer reuses is named ``primitive_*`` in every model that pre-trains (MCP's and MOE's
+primitives, the latent model's pi, the finetune network) and what transfer trains fresh is
+``gate_*`` (MCP's and MOE's gating, the latent encoder, the injected input weights): the primitive
+set (``primitive_set``) and the transfer artifact (``transfer``) are those two groups.
+A new model is a class here plus one line in ``config.POLICIES`` (and its shapes and transfer
+options in ``primitive_set.MODELS``).
 """
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 
 import torch
@@ -26,10 +47,11 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
 
 @dataclass
 class ActionDistribution:
-    """A diagonal Gaussian: mean and std (B, A)."""
+    """A diagonal Gaussian: mean and std (B, A); ``penalty`` a scalar the PPO loss adds."""
 
     mean: torch.Tensor
     std: torch.Tensor
+    penalty: torch.Tensor | float = 0.0
 
     def log_prob(self, action: torch.Tensor) -> torch.Tensor:
         """(B,) log density of ``action`` (B, A), summed over action dimensions."""
@@ -106,7 +128,7 @@ class MCPPolicy(nn.Module):
         """Weights w(s, g) (B, k) in [0, 1]."""
         return torch.sigmoid(self.gate_out(torch.cat([self.gate_state(state), self.gate_goal(goal)], dim=-1)))
 
-    def forward(self, state: torch.Tensor, goal: torch.Tensor) -> ActionDistribution:
+    def forward(self, state: torch.Tensor, goal: torch.Tensor, noise=None) -> ActionDistribution:
         mean, variance = compose(self.gate(state, goal), *self.primitives(state))
         return ActionDistribution(mean, variance.sqrt())
 
@@ -124,7 +146,7 @@ class ScratchPolicy(nn.Module):
         self.register_buffer("std", torch.full((action_size,), float(std)))
         self.value_net = nn.Sequential(mlp([state_size + goal_size, 1024, 512]), nn.Linear(512, 1))
 
-    def forward(self, state: torch.Tensor, goal: torch.Tensor) -> ActionDistribution:
+    def forward(self, state: torch.Tensor, goal: torch.Tensor, noise=None) -> ActionDistribution:
         mean = self.mean_net(torch.cat([state, goal], dim=-1))
         return ActionDistribution(mean, self.std.expand_as(mean))
 
@@ -132,9 +154,170 @@ class ScratchPolicy(nn.Module):
         return self.value_net(torch.cat([state, goal], dim=-1)).squeeze(-1)
 
 
+class MixtureDistribution:
+    """A mixture of k diagonal Gaussians (the MOE model's action density, Eq. 1): log weights
+    (B, k), normalised; means and stds (B, k, A)."""
+
+    penalty = 0.0
+
+    def __init__(self, log_weights: torch.Tensor, means: torch.Tensor, stds: torch.Tensor):
+        self.log_weights, self.means, self.stds = log_weights, means, stds
+
+    @property
+    def mean(self) -> torch.Tensor:
+        """The deterministic action (B, A): the mean of the most probable primitive (MOE activates
+        one primitive at a time; the mixture's mean would average incompatible actions)."""
+        best = self.log_weights.argmax(dim=-1)
+        return self.means[torch.arange(len(best)), best]
+
+    def log_prob(self, action: torch.Tensor) -> torch.Tensor:
+        """(B,) log sum_i w_i N(action; mu_i, sigma_i)."""
+        var = self.stds ** 2
+        per = (-0.5 * ((action.unsqueeze(1) - self.means) ** 2 / var + torch.log(2 * torch.pi * var))).sum(-1)
+        return torch.logsumexp(self.log_weights + per, dim=-1)
+
+    def entropy(self) -> torch.Tensor:
+        """(B,) an upper bound of the mixture's entropy (it has no closed form): the gating's
+        entropy plus the weighted primitives' entropies."""
+        w = self.log_weights.exp()
+        gaussian = (0.5 * torch.log(2 * torch.pi * torch.e * self.stds ** 2)).sum(-1)
+        return (w * (gaussian - self.log_weights)).sum(-1)
+
+    def sample(self, generator: torch.Generator | None = None) -> torch.Tensor:
+        """A primitive per row drawn by its weight, then an action from its Gaussian."""
+        which = torch.multinomial(self.log_weights.exp(), 1, generator=generator).squeeze(-1)
+        rows = torch.arange(len(which))
+        noise = torch.randn(self.means[:, 0].shape, generator=generator, dtype=self.means.dtype)
+        return self.means[rows, which] + self.stds[rows, which] * noise
+
+
+class MOEPolicy(nn.Module):
+    """The paper's mixture of experts (E.6, Eq. 1). Primitives: one (1024, 512) ReLU trunk on the
+    state, then per primitive a linear head for mu_i(s) and log sigma_i(s). Gating: a (1024, 512)
+    ReLU MLP on (s, g), then a softmax over the k primitives. Transfer trains a new gating
+    (``gate_*``) over the frozen primitives (``primitive_*``)."""
+
+    def __init__(self, state_size: int, goal_size: int, action_size: int, k: int = 8,
+                 log_std_init: float = -1.0):
+        super().__init__()
+        self.k, self.action_size = k, action_size
+        self.primitive_trunk = mlp([state_size, 1024, 512])
+        self.primitive_heads = nn.Parameter(torch.empty(k, 512, 2 * action_size))
+        self.primitive_heads_bias = nn.Parameter(torch.zeros(k, 2 * action_size))
+        for i in range(k):
+            nn.init.kaiming_uniform_(self.primitive_heads.data[i].T, a=5 ** 0.5)
+        self.primitive_heads.data.mul_(0.01)  # start near zero mean
+        self.primitive_heads_bias.data[:, action_size:] = log_std_init
+        self.gate_net = nn.Sequential(mlp([state_size + goal_size, 1024, 512]), nn.Linear(512, k))
+        self.value_net = nn.Sequential(mlp([state_size + goal_size, 1024, 512]), nn.Linear(512, 1))
+
+    def primitives(self, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Means and standard deviations (B, k, A) of the k primitives: functions of the state only."""
+        out = torch.einsum("bi,kio->bko", self.primitive_trunk(state), self.primitive_heads) + self.primitive_heads_bias
+        mean, log_std = out[..., :self.action_size], out[..., self.action_size:]
+        return mean, torch.exp(log_std.clamp(LOG_STD_MIN, LOG_STD_MAX))
+
+    def gate(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Log weights (B, k) of the softmax gating w(s, g) (the weights sum to 1)."""
+        return torch.log_softmax(self.gate_net(torch.cat([state, goal], dim=-1)), dim=-1)
+
+    def forward(self, state: torch.Tensor, goal: torch.Tensor, noise=None) -> MixtureDistribution:
+        return MixtureDistribution(self.gate(state, goal), *self.primitives(state))
+
+    def value(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return self.value_net(torch.cat([state, goal], dim=-1)).squeeze(-1)
+
+
+class FinetunePolicy(nn.Module):
+    """The paper's Finetune model (E.3): the Scratch network (a (1024, 512) ReLU MLP on (s, g),
+    fixed diagonal std), pre-trained by imitation, then trained whole on the transfer task.
+
+    Built with ``pretrain_goal_size`` (the goal size it was pre-trained with) for a task of another
+    goal, the network keeps its pre-trained inputs (s, g_pre), with g_pre held at zero (the
+    pre-training goal normaliser's mean), and the task's goal enters by input injection (Berseth
+    et al. 2018): a bias-free linear map ``gate_inject`` of the new goal added to the first layer's
+    pre-activation. Its weights start at zero, so until training moves them the actions are
+    exactly the pre-trained network's (its own sum, plus an exact zero)."""
+
+    def __init__(self, state_size: int, goal_size: int, action_size: int, std: float = 0.2,
+                 pretrain_goal_size: int | None = None):
+        super().__init__()
+        self.pretrain_goal_size = pretrain_goal_size
+        inputs = state_size + (goal_size if pretrain_goal_size is None else pretrain_goal_size)
+        self.primitive_net = nn.Sequential(mlp([inputs, 1024, 512]), nn.Linear(512, action_size))
+        self.register_buffer("std", torch.full((action_size,), float(std)))
+        if pretrain_goal_size is not None:
+            self.gate_inject = nn.Linear(goal_size, 1024, bias=False)
+            nn.init.zeros_(self.gate_inject.weight)
+        self.value_net = nn.Sequential(mlp([state_size + goal_size, 1024, 512]), nn.Linear(512, 1))
+
+    def forward(self, state: torch.Tensor, goal: torch.Tensor, noise=None) -> ActionDistribution:
+        trunk, head = self.primitive_net
+        if self.pretrain_goal_size is None:
+            h = trunk[0](torch.cat([state, goal], dim=-1))
+        else:
+            held = state.new_zeros(state.shape[0], self.pretrain_goal_size)
+            h = trunk[0](torch.cat([state, held], dim=-1)) + self.gate_inject(goal)
+        mean = head(trunk[1:](h))
+        return ActionDistribution(mean, self.std.expand_as(mean))
+
+    def value(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return self.value_net(torch.cat([state, goal], dim=-1)).squeeze(-1)
+
+
+def gaussian_kl_to_standard(mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """(B,) KL(N(mean, diag std^2) || N(0, I)) of (B, Z) means and log standard deviations:
+    0.5 sum_z (std^2 + mean^2 - 1 - 2 log std)."""
+    return 0.5 * (torch.exp(2 * log_std) + mean ** 2 - 1.0 - 2 * log_std).sum(-1)
+
+
+class LatentPolicy(nn.Module):
+    """The paper's Latent Space model (E.7, after Merel et al.): an encoder to a diagonal Gaussian
+    latent w (``latent_size``, 8), a policy pi(a | s, w) (a (1024, 512) ReLU MLP, fixed diagonal
+    std), trained end to end by reparameterisation (w = mu_q + sigma_q * noise, the noise the PPO
+    loop's) with ``beta`` KL(q || N(0, I)) added to the loss (Eq. 12's regulariser).
+
+    ``encoder="goal"``: q(w | g), (256, 128), for pre-training; ``encoder="state_goal"``:
+    q'(w | s, g), (1024, 512), the fresh encoder of a transfer task, trained over the pre-trained
+    pi (``primitive_policy``)."""
+
+    def __init__(self, state_size: int, goal_size: int, action_size: int, latent_size: int = 8,
+                 beta: float = 1e-4, std: float = 0.2, encoder: str = "goal"):
+        super().__init__()
+        if encoder not in ("goal", "state_goal"):
+            raise ValueError(f"encoder must be 'goal' or 'state_goal', got {encoder!r}")
+        self.noise_size, self.beta, self.encoder = latent_size, beta, encoder
+        hidden, inputs = ([256, 128], goal_size) if encoder == "goal" else ([1024, 512], state_size + goal_size)
+        self.gate_encoder = nn.Sequential(mlp([inputs, *hidden]), nn.Linear(hidden[-1], 2 * latent_size))
+        self.primitive_policy = nn.Sequential(mlp([state_size + latent_size, 1024, 512]), nn.Linear(512, action_size))
+        self.register_buffer("std", torch.full((action_size,), float(std)))
+        self.value_net = nn.Sequential(mlp([state_size + goal_size, 1024, 512]), nn.Linear(512, 1))
+
+    def latent(self, state: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The encoder's mean and log standard deviation (B, Z)."""
+        x = goal if self.encoder == "goal" else torch.cat([state, goal], dim=-1)
+        mean, log_std = self.gate_encoder(x).chunk(2, dim=-1)
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def forward(self, state: torch.Tensor, goal: torch.Tensor, noise: torch.Tensor | None = None) -> ActionDistribution:
+        mean, log_std = self.latent(state, goal)
+        w = mean if noise is None else mean + log_std.exp() * noise
+        action_mean = self.primitive_policy(torch.cat([state, w], dim=-1))
+        penalty = self.beta * gaussian_kl_to_standard(mean, log_std).mean()
+        return ActionDistribution(action_mean, self.std.expand_as(action_mean), penalty)
+
+    def value(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return self.value_net(torch.cat([state, goal], dim=-1)).squeeze(-1)
+
+
 def build(name: str, state_size: int, goal_size: int, action_size: int, **options) -> nn.Module:
-    """The policy called ``name`` (a key of ``config.POLICIES``: "mcp", "scratch"), with its
-    options (e.g. k for MCP)."""
+    """The policy called ``name`` (a key of ``config.POLICIES``: "mcp", "scratch", "finetune",
+    "moe", "latent"), with its options (e.g. k for MCP and MOE)."""
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; known: {', '.join(POLICIES)}")
-    return load(POLICIES[name])(state_size, goal_size, action_size, **options)
+    cls = load(POLICIES[name])
+    known = [p for p in inspect.signature(cls).parameters if p not in ("state_size", "goal_size", "action_size")]
+    unknown = [o for o in options if o not in known]
+    if unknown:
+        raise ValueError(f"policy {name!r} has no option {', '.join(map(repr, unknown))}; its options: {', '.join(known)}")
+    return cls(state_size, goal_size, action_size, **options)

@@ -62,6 +62,9 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
         raise ValueError(f"{ckpt_path}: no checkpoint to resume")
 
     N, T = cfg.num_envs, cfg.steps_per_env
+    # A reparameterised model's noise (policies: the latent model's), drawn here and kept with
+    # each sample so that the update re-evaluates the very draw that chose the action.
+    Z = getattr(policy, "noise_size", 0)
     update_threads = torch.get_num_threads()
     value_params = [p for n, p in policy.named_parameters() if n.startswith("value_net") and p.requires_grad]
     policy_params = [p for n, p in policy.named_parameters() if not n.startswith("value_net") and p.requires_grad]
@@ -142,6 +145,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
             b_s = torch.zeros(T, N, env.state_size)
             b_g = torch.zeros(T, N, env.goal_size)
             b_a = torch.zeros(T, N, env.action_size)
+            b_noise = torch.zeros(T, N, Z)
             b_logp, b_v, b_next_v, b_r = (torch.zeros(T, N) for _ in range(4))
             b_term, b_done = torch.zeros(T, N, dtype=torch.bool), torch.zeros(T, N, dtype=torch.bool)
             raw_s, raw_g = [], []
@@ -156,10 +160,13 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                 raw_s.append(state), raw_g.append(goal)
                 s, g = obs(state, goal)
                 with torch.inference_mode():
-                    dist = policy(s, g)
+                    noise = torch.randn(N, Z, generator=gen) if Z else None
+                    dist = policy(s, g, noise)
                     action = dist.sample(gen)
                     b_logp[t] = dist.log_prob(action)
                 b_s[t], b_g[t], b_a[t] = s, g, action
+                if Z:
+                    b_noise[t] = noise
                 state, goal, reward, terminated, truncated, info = env.step(action.numpy())
                 b_r[t] = torch.from_numpy(reward)
                 b_term[t], b_done[t] = torch.from_numpy(terminated), torch.from_numpy(terminated | truncated)
@@ -196,6 +203,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
             # --- PPO update -------------------------------------------------------------
             B = N * T
             f_s, f_g, f_a = b_s.reshape(B, -1), b_g.reshape(B, -1), b_a.reshape(B, -1)
+            f_noise = b_noise.reshape(B, Z)
             f_logp, f_adv, f_ret = b_logp.reshape(B), adv.reshape(B), ret.reshape(B)
             stats = dict.fromkeys(UPDATE_STATS, 0.0)
             n_mb = 0
@@ -205,7 +213,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                 perm = torch.randperm(B, generator=gen)
                 for start in range(0, B, cfg.minibatch):
                     idx = perm[start:start + cfg.minibatch]
-                    dist = policy(f_s[idx], f_g[idx])
+                    dist = policy(f_s[idx], f_g[idx], f_noise[idx] if Z else None)
                     logp = dist.log_prob(f_a[idx])
                     log_ratio = logp - f_logp[idx]
                     ratio = log_ratio.exp()
@@ -215,7 +223,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                     pg_loss = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * a).mean()
                     entropy = dist.entropy().mean()
                     v_loss = 0.5 * ((policy.value(f_s[idx], f_g[idx]) - f_ret[idx]) ** 2).mean()
-                    loss = pg_loss - cfg.entropy_coef * entropy + v_loss
+                    loss = pg_loss - cfg.entropy_coef * entropy + v_loss + dist.penalty
                     if not torch.isfinite(loss):
                         raise FloatingPointError(
                             f"training diverged at iteration {iteration + 1} (non-finite loss); {out} keeps the "

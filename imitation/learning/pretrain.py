@@ -1,6 +1,6 @@
-"""Pre-training: PPO (``ppo.run_ppo``) of MCP (or a baseline policy) on a character's
-pre-training task (imitation of a clip corpus; the Ant's direction task), then the MCP
-primitives exported into the run folder's ``primitives/`` (``primitive_set``).
+"""Pre-training: PPO (``ppo.run_ppo``) of MCP (or another of ``policies``' models) on a
+character's pre-training task (imitation of a clip corpus; the Ant's direction task), then the
+model's ``primitive_*`` part exported into the run folder's ``primitives/`` (``primitive_set``).
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from . import policies
 from .config import PPOConfig
 from .normalizers import RunningNorm
 from .ppo import run_ppo
-from .primitive_set import export_primitives
+from .primitive_set import MODELS, export_primitives
 from .run_folder import RunFolder
 
 
@@ -33,8 +33,9 @@ def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path
     character's pre-training task (``tasks.pretraining_task``: imitation of ``clips``; the
     direction task for the Ant, without clips), ``env_config`` that task's config (None: its
     default). Writes into the run folder ``out_dir`` (``RunFolder``: checkpoint, metrics,
-    learning curve, tensorboard/) and, for MCP, the primitive set ``primitives/`` with the
-    pre-training gating network beside it. Returns the final metrics row plus paths."""
+    learning curve, tensorboard/) and, for a model that pre-trains a primitive set
+    (``primitive_set.MODELS``: mcp, moe, latent, finetune), the set ``primitives/`` with the rest
+    of the pre-trained policy beside it. Returns the final metrics row plus paths."""
     cfg = config.validate()
     run_folder = RunFolder(out_dir)
     task = tasks.pretraining_task(character)
@@ -47,13 +48,12 @@ def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path
                   meta={"character": character, "task": task, "clips": [str(c) for c in clips]},
                   resume=resume, progress=progress, on_iteration=on_iteration)
     final = run["rows"][-1] if run["rows"] else {}
-    info = {"character": character, "task": task, "policy": cfg.policy,
-            "k": cfg.policy_options.get("k") if cfg.policy == "mcp" else None,
+    info = {"character": character, "task": task, "policy": cfg.policy, "policy_options": cfg.policy_options,
             "state_size": env.state_size, "goal_size": env.goal_size, "action_size": env.action_size,
             "clips": file_hashes([c for c in clips if isinstance(c, (str, Path))]),
             "budget": cfg.budget, "samples": run["samples"], "final_metrics": final}
     exported = None
-    if cfg.policy == "mcp" and not run["stopped"]:
+    if cfg.policy in MODELS and not run["stopped"]:
         exported = export_primitives(policy, state_norm, info, run_folder.primitives, goal_norm=goal_norm)
     return {**final, "samples": run["samples"], "iteration": run["iteration"], "stopped": run["stopped"],
             "checkpoint": str(run_folder.checkpoint), "metrics": str(run_folder.metrics),

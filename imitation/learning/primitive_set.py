@@ -1,15 +1,18 @@
-"""A pre-trained primitive set: the frozen MCP primitives and the state normaliser they expect.
+"""A pre-trained primitive set: the part of a pre-trained model that transfer reuses (its
+``primitive_*`` parameters: MCP's or MOE's primitives, the latent model's pi, the finetune
+network; ``policies``) and the state normaliser they expect.
 
 A set is a folder:
 
-- ``primitives.safetensors``: the MCP primitive parameters (names starting with ``primitive_``)
-  and ``state_norm.mean``/``var``/``count``;
-- ``pretrain_gating.safetensors`` (optional): the gating network the primitives were pre-trained
-  with (``gate_*``) and its goal normaliser (``goal_norm.*``), so that the set can be evaluated on
-  its pre-training task (``primo eval --primitives``); transfer tasks never use it;
-- ``manifest.json``: what they are for (character, task, k, sizes, the clip corpus with SHA-256
-  hashes, the training budget, the final metrics, the versions of Python, numpy, MuJoCo, torch
-  and primo it was trained under, the format version).
+- ``primitives.safetensors``: the ``primitive_*`` parameters and ``state_norm.mean``/``var``/``count``;
+- ``pretrain_gating.safetensors`` (optional): the rest of the pre-trained policy (``gate_*``:
+  MCP's or MOE's gating network, the latent model's encoder q(w | g); none for finetune) and the
+  goal normaliser (``goal_norm.*``), so that the set can be evaluated on its pre-training task
+  (``primo eval --primitives``); transfer tasks never use it;
+- ``manifest.json``: what they are for (character, task, the model (``policy``, absent in sets
+  of MCP written before other models existed) and its ``policy_options``, k (MCP, MOE; else null),
+  sizes, the clip corpus with SHA-256 hashes, the training budget, the final metrics, the versions
+  of Python, numpy, MuJoCo, torch and primo it was trained under, the format version).
 
 ``load_primitives`` refuses a set made for another character or other sizes, naming the field.
 Sets bundled with primo live in ``imitation/primitive_sets/NAME/`` and are found by name
@@ -29,6 +32,42 @@ from primo.files import atomic_write_bytes, atomic_write_text
 FORMAT_VERSION = 1
 WEIGHTS, MANIFEST, PRETRAIN_GATING = "primitives.safetensors", "manifest.json", "pretrain_gating.safetensors"
 BUNDLED = Path(__file__).resolve().parent.parent / "primitive_sets"
+#: The models that pre-train a primitive set (``policies``' names).
+MODELS = ("mcp", "moe", "latent", "finetune")
+
+
+def model_of(manifest: dict) -> tuple[str, dict]:
+    """A set's model and its pre-training options (sets written before the field: MCP, k)."""
+    name = manifest.get("policy") or "mcp"
+    options = manifest.get("policy_options")
+    return name, dict(options) if isinstance(options, dict) else {"k": manifest.get("k")}
+
+
+def transfer_options(manifest: dict) -> dict:
+    """The options of the network a transfer task builds over the set (``policies.build``): the
+    pre-training ones, plus for the latent model the transfer encoder q'(w | s, g) and for
+    finetune the goal size it was pre-trained with (its inputs the new goal is injected beside)."""
+    name, options = model_of(manifest)
+    if name == "latent":
+        return {**options, "encoder": "state_goal"}
+    if name == "finetune":
+        return {**options, "pretrain_goal_size": manifest["goal_size"]}
+    return options
+
+
+def primitive_shapes(manifest: dict) -> dict[str, tuple]:
+    """The shapes the manifest's sizes fix of the set's first and last ``primitive_*`` tensors."""
+    name, options = model_of(manifest)
+    S, A, k = manifest["state_size"], manifest["action_size"], manifest.get("k")
+    if name == "mcp":
+        return {"primitive_encoder.0.weight": (512, S), "primitive_hidden": (k, 256, 256),
+                "primitive_heads": (k, 256, 2 * A)}
+    if name == "moe":
+        return {"primitive_trunk.0.weight": (1024, S), "primitive_heads": (k, 512, 2 * A)}
+    if name == "latent":
+        return {"primitive_policy.0.0.weight": (1024, S + options.get("latent_size", 8)),
+                "primitive_policy.1.weight": (A, 512)}
+    return {"primitive_net.0.0.weight": (1024, S + manifest["goal_size"]), "primitive_net.1.weight": (A, 512)}
 
 
 def json_safe(value):
@@ -54,25 +93,26 @@ def software_versions() -> dict:
 
 def export_primitives(policy, normaliser, manifest_info: dict, out_dir: str | Path,
                       goal_norm=None) -> Path:
-    """Write the primitive set of ``policy`` (an MCP policy) and ``normaliser`` (a RunningNorm of
-    the state, or None) into ``out_dir``; returns the folder. ``manifest_info``: character,
-    state_size, goal_size, action_size, clips, budget, final_metrics, ... (k comes from the policy).
-    With ``goal_norm`` (the pre-training goal's RunningNorm) the pre-training gating network is
-    written too."""
+    """Write the primitive set of ``policy`` (a model of ``MODELS``) and ``normaliser`` (a
+    RunningNorm of the state, or None) into ``out_dir``; returns the folder. ``manifest_info``:
+    character, policy, policy_options, state_size, goal_size, action_size, clips, budget,
+    final_metrics, ... (k comes from the policy). With ``goal_norm`` (the pre-training goal's
+    RunningNorm) the rest of the pre-trained policy (``gate_*``) is written too."""
     from safetensors.torch import save
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     params = dict(policy.named_parameters())
     tensors = {n: p.detach().clone().contiguous() for n, p in params.items() if n.startswith("primitive_")}
     if not tensors:
-        raise ValueError("the policy has no primitive_ parameters: only an MCP policy exports a primitive set")
+        raise ValueError(f"the policy has no primitive_ parameters: only {', '.join(MODELS)} export a primitive set")
     if normaliser is not None:
         tensors.update({f"state_norm.{k}": v.clone() for k, v in normaliser.state_dict().items()})
     gating = {}
     if goal_norm is not None:
         gating = {n: p.detach().clone().contiguous() for n, p in params.items() if n.startswith("gate_")}
         gating.update({f"goal_norm.{k}": v.clone() for k, v in goal_norm.state_dict().items()})
-    manifest = {"format_version": FORMAT_VERSION, **manifest_info, "k": int(getattr(policy, "k")),
+    k = getattr(policy, "k", None)
+    manifest = {"format_version": FORMAT_VERSION, **manifest_info, "k": None if k is None else int(k),
                 "normaliser": normaliser is not None, "tensors": sorted(tensors),
                 "pretrain_gating": PRETRAIN_GATING if gating else None, "versions": software_versions()}
     if gating:
@@ -114,8 +154,16 @@ def read_manifest(path: str | Path) -> dict:
     if not isinstance(manifest, dict) or manifest.get("format_version") != FORMAT_VERSION:
         got = manifest.get("format_version") if isinstance(manifest, dict) else None
         raise ValueError(f"{manifest_path}: format_version {got!r}, this primo reads {FORMAT_VERSION}")
-    for name, kind in (("character", str), ("k", int), ("state_size", int), ("action_size", int)):
-        if not isinstance(manifest.get(name), kind):
+    model = manifest.get("policy") or "mcp"
+    if model not in MODELS:
+        raise ValueError(f"{manifest_path}: field 'policy' is {model!r}; a primitive set is one of {', '.join(MODELS)}")
+    if "policy_options" in manifest and not isinstance(manifest["policy_options"], dict):
+        raise ValueError(f"{manifest_path}: field 'policy_options' is not an object")
+    needed = [("character", str), ("state_size", int), ("action_size", int)]
+    needed += [("k", int)] if model in ("mcp", "moe") else []
+    needed += [("goal_size", int)] if model == "finetune" else []
+    for name, kind in needed:
+        if not isinstance(manifest.get(name), kind) or isinstance(manifest.get(name), bool):
             raise ValueError(f"{manifest_path}: field {name!r} missing or not a {kind.__name__}")
     return manifest
 
@@ -141,10 +189,7 @@ def check_primitives(path: str | Path, character: str | None = None, state_size:
     missing = set(manifest.get("tensors", [])) - set(shapes)
     if missing:
         raise ValueError(f"{folder / WEIGHTS}: missing tensors {', '.join(sorted(missing))}")
-    kk, S, A = manifest["k"], manifest["state_size"], manifest["action_size"]
-    expected = {"primitive_encoder.0.weight": (512, S), "primitive_hidden": (kk, 256, 256),
-                "primitive_heads": (kk, 256, 2 * A)}
-    for name, shape in expected.items():
+    for name, shape in primitive_shapes(manifest).items():
         if shapes.get(name) != shape:
             got = shapes[name] if name in shapes else "missing"
             raise ValueError(f"{folder / WEIGHTS}: tensor {name} is {got}, the manifest's sizes need {shape}")
@@ -175,29 +220,34 @@ def load_pretrain_gating(path: str | Path) -> dict:
     return load_file(str(folder / PRETRAIN_GATING))
 
 
-def composed_policy(path: str | Path, goal_size: int, gating: dict | None = None):
-    """An MCP policy (``policies.MCPPolicy``) whose primitives are the set's, its state
-    normaliser, and the manifest. The gating and value networks are fresh (seed them with
-    ``torch.manual_seed`` first) unless ``gating`` holds ``gate_*`` tensors of this goal size."""
+def composed_policy(path: str | Path, goal_size: int, gating: dict | None = None, pretraining: bool = False):
+    """The set's model (``policies``) with the set's ``primitive_*`` tensors, its state
+    normaliser, and the manifest. Built for a transfer task of ``goal_size`` (``transfer_options``)
+    or, with ``pretraining``, as it was pre-trained (its pre-training task's goal). The ``gate_*``
+    and value networks are fresh (seed them with ``torch.manual_seed`` first) unless ``gating``
+    holds ``gate_*`` tensors of this goal size."""
     tensors, manifest = load_primitives(path)
-    policy, state_norm = mcp_policy(manifest, goal_size, tensors, gating, where=str(resolve(path)))
+    name, options = model_of(manifest)
+    options = options if pretraining else transfer_options(manifest)
+    policy, state_norm = model_policy(name, options, manifest, goal_size, tensors, gating, where=str(resolve(path)))
     return policy, state_norm, manifest
 
 
-def mcp_policy(sizes: dict, goal_size: int, primitives: dict, gating: dict | None = None, where: str = "the set"):
-    """An MCP policy of ``sizes`` (state_size, action_size, k) with the ``primitive_*`` tensors of
-    ``primitives`` (and the ``gate_*`` ones of ``gating``), and the state normaliser saved in
-    ``primitives`` (an identity one if none). Tensors that do not fit are a ValueError naming
-    ``where``."""
+def model_policy(name: str, options: dict, sizes: dict, goal_size: int, primitives: dict, gating: dict | None = None,
+                 where: str = "the set"):
+    """The policy ``name`` with ``options`` and ``sizes`` (state_size, action_size) with the
+    ``primitive_*`` tensors of ``primitives`` (and the ``gate_*`` ones of ``gating``), and the
+    state normaliser saved in ``primitives`` (an identity one if none). Tensors that do not fit
+    are a ValueError naming ``where``."""
     from . import policies
     from .normalizers import RunningNorm
-    policy = policies.MCPPolicy(sizes["state_size"], goal_size, sizes["action_size"], k=sizes["k"])
+    policy = policies.build(name, sizes["state_size"], goal_size, sizes["action_size"], **options)
     own = {k: v for k, v in primitives.items() if k.startswith("primitive_")}
     if gating:
         own.update({k: v for k, v in gating.items() if k.startswith("gate_")})
     missing = [n for n in own if n not in policy.state_dict()]
     if missing:
-        raise ValueError(f"{where}: tensors {', '.join(missing)} do not belong to an MCP policy")
+        raise ValueError(f"{where}: tensors {', '.join(missing)} do not belong to a {name} policy")
     try:
         policy.load_state_dict(own, strict=False)
     except RuntimeError as e:

@@ -1,10 +1,12 @@
 """Transfer training: a new gating network over frozen pre-trained primitives, on a transfer task.
 
-``train_transfer`` builds the task's batch env (``tasks``), an MCP policy whose primitives and
-state normaliser come from a primitive set, and a fresh gating network (the task's goal as its
-input) and value function, then runs the PPO loop (``ppo.run_ppo``). In mode ``"gating"`` the
-primitives are frozen: they take no gradient, have no optimiser state and stay bit-identical; in
-``"gating+primitives"`` they are fine-tuned too. The state normaliser stays the set's in both
+``train_transfer`` builds the task's batch env (``tasks``), the primitive set's model (MCP, MOE,
+latent, finetune: ``policies``) whose ``primitive_*`` part and state normaliser come from the set,
+and a fresh ``gate_*`` part (MCP's or MOE's gating network, the latent model's encoder
+q'(w | s, g), finetune's injected goal inputs; the task's goal as its input) and value function,
+then runs the PPO loop (``ppo.run_ppo``). In mode ``"gating"`` the primitives are frozen: they
+take no gradient, have no optimiser state and stay bit-identical; in ``"gating+primitives"`` they
+are fine-tuned too (finetune's only mode). The state normaliser stays the set's in both
 modes (the primitives were trained on its scaling). The result is an artifact folder,
 ``out_dir/gating/``: ``gating.safetensors`` (the gating network ``gate_*`` and the goal
 normaliser ``goal_norm.*``), ``primitives.safetensors`` in mode gating+primitives (the tuned
@@ -48,7 +50,7 @@ def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *,
     Returns samples, reward, episode_length, stopped, and the paths (artifact None if stopped)."""
     manifest = validate_request(task, primitive_set, mode, budget, preset, overrides, seed)
     folder = Path(manifest["path"])
-    cfg = transfer_config(preset, overrides, budget, seed, manifest["k"])
+    cfg = transfer_config(preset, overrides, budget, seed, manifest)
     run_folder = RunFolder(out_dir)
     checkpoint = run_folder.checkpoint
     meta = {"character": manifest["character"], "task": task, "mode": mode,
@@ -78,6 +80,7 @@ def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *,
     if not run["stopped"]:
         artifact = export_gating(policy, goal_norm, state_norm, run_folder.gating, {
             "task": task, "character": manifest["character"], "mode": mode, "k": manifest["k"],
+            "policy": cfg.policy, "policy_options": cfg.policy_options,
             "state_size": env.state_size, "goal_size": env.goal_size, "action_size": env.action_size,
             "primitive_set": {"path": str(folder), "name": folder.name, "sha256": meta["primitive_set_sha256"]},
             "budget": budget, "samples": run["samples"], "seed": seed, "preset": preset,
@@ -138,7 +141,9 @@ def load_gating(artifact: str | Path, primitive_set: str | Path | None = None):
     gating = load_file(str(folder / GATING_WEIGHTS))
     if manifest["files"].get("primitives"):
         tuned = load_file(str(folder / GATING_PRIMITIVES))
-        policy, state_norm = psets.mcp_policy(manifest, manifest["goal_size"], tuned, gating, where=str(folder))
+        name, options = manifest.get("policy", "mcp"), manifest.get("policy_options") or {"k": manifest["k"]}
+        policy, state_norm = psets.model_policy(name, options, manifest, manifest["goal_size"], tuned, gating,
+                                                where=str(folder))
     else:
         wanted = manifest["primitive_set"]
         candidates = [primitive_set] if primitive_set is not None else [wanted["path"], wanted["name"]]

@@ -27,9 +27,10 @@ class FieldError(ValueError):
         self.field, self.message = field, message
 
 
-def transfer_config(preset: str, overrides: dict | None, budget: int, seed: int, k: int) -> PPOConfig:
+def transfer_config(preset: str, overrides: dict | None, budget: int, seed: int, manifest: dict) -> PPOConfig:
     """The PPO config of a transfer run: the preset, then the overrides (PPOConfig fields but
-    the fixed ones), then budget, seed and the set's k. Errors are FieldErrors."""
+    the fixed ones), then budget, seed and the primitive set's model with its transfer options
+    (``primitive_set.transfer_options``). Errors are FieldErrors."""
     try:
         config = load_preset(preset)
     except (ValueError, OSError) as e:
@@ -46,7 +47,8 @@ def transfer_config(preset: str, overrides: dict | None, budget: int, seed: int,
         if converted is None:
             raise FieldError(f"overrides.{key}", f"expected a {type(default).__name__}, got {value!r}")
         config = dataclasses.replace(config, **{key: converted})
-    config = dataclasses.replace(config, budget=budget, seed=seed, policy="mcp", policy_options={"k": k})
+    config = dataclasses.replace(config, budget=budget, seed=seed, policy=psets.model_of(manifest)[0],
+                                 policy_options=psets.transfer_options(manifest))
     try:
         return config.validate()
     except ValueError as e:
@@ -93,5 +95,7 @@ def validate_request(task: str, primitive_set: str | Path, mode: str = "gating",
     if manifest["character"] not in characters:
         raise FieldError("primitive_set", f"the set is for the {manifest['character']}; task {task!r} is for "
                                           f"{', '.join(characters)}")
-    transfer_config(preset, overrides, budget, seed, manifest["k"])
+    if psets.model_of(manifest)[0] == "finetune" and mode != "gating+primitives":
+        raise FieldError("mode", "a finetune set is trained whole on the transfer task: mode must be gating+primitives")
+    transfer_config(preset, overrides, budget, seed, manifest)
     return {**manifest, "path": str(folder)}
