@@ -250,6 +250,19 @@ def test_the_corpus_is_all_there():
 
 
 @needs_shared(LOCOMOTION)
+def test_the_leading_tpose_frames_the_index_names_are_the_ones_dropped():
+    rows = {m.group(1): m.group(0) for m in re.finditer(r"^\| `([^`]+\.bvh)` .*$", (LOCOMOTION / "INDEX.md").read_text(),
+                                                         re.M)}
+    assert sorted(rows) == [p.name for p in CORPUS]
+    tpose = {name for name, row in rows.items() if "frame 0 is a T-pose" in row}
+    assert len(tpose) == 15  # the cgspeed files and iClone's 007_03 and later
+    for path in CORPUS:
+        clip = motion.load_bvh(path)
+        dropped = clip.num_frames - retarget.without_reference_pose(clip).num_frames
+        assert dropped == (path.name in tpose), path.name
+
+
+@needs_shared(LOCOMOTION)
 @pytest.mark.parametrize("path", CORPUS, ids=[p.stem for p in CORPUS])
 def test_every_corpus_file_retargets_cleanly_onto_the_humanoid_and_the_biped(path):
     # Whole files: the corpus retargets at ~0.1 s a file on the 2-core machine.
