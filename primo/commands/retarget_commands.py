@@ -191,8 +191,11 @@ def run_folder(args) -> int:
 def _folder_clip(path: Path, dest: Path, target: Character, args) -> ClipResult:
     try:
         result, quality = _retarget_file(path, target, args)
-    except (ValueError, KeyError, OSError, FloatingPointError) as e:  # what the CLI reports as bad input
-        msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+    except Exception as e:  # one bad file is listed, and the others still retarget
+        if isinstance(e, (ValueError, KeyError, OSError, FloatingPointError)):  # what the CLI calls bad input
+            msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+        else:  # not expected: say what it was, for a bug report
+            msg = f"{path}: {type(e).__name__}: {e}"
         _remove_stale(dest)
         return ClipResult(path, dest, "failed", msg.replace("\n", " "))
     problems = quality.problems() if quality is not None else []
