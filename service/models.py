@@ -210,7 +210,8 @@ class LearningCurve(BaseModel):
 class PrimitiveSetSummary(BaseModel):
     id: str
     character: str
-    k: int
+    model: str = Field("mcp", description="the pre-trained model: mcp, moe, latent or finetune")
+    k: int | None = Field(description="primitives (MCP, MOE); null for the latent and finetune models")
     state_size: int
     goal_size: int | None
     action_size: int

@@ -27,12 +27,12 @@ import zipfile
 import zlib
 from collections.abc import Callable
 from pathlib import Path, PurePosixPath
-from typing import Annotated
+from typing import Annotated, Literal
 
 import pydantic
 
 from imitation.envs import tasks
-from imitation.learning.primitive_set import MANIFEST, PRETRAIN_GATING, WEIGHTS, bundled_sets, check_primitives
+from imitation.learning.primitive_set import MANIFEST, MODELS, PRETRAIN_GATING, WEIGHTS, bundled_sets, check_primitives
 from primo.files import atomic_write_bytes
 
 from .store import JobStore
@@ -58,7 +58,9 @@ class ManifestFields(pydantic.BaseModel):
     model_config = pydantic.ConfigDict(extra="allow")
     format_version: int = pydantic.Field(strict=True)
     character: str = pydantic.Field(strict=True, max_length=64)
-    k: int = pydantic.Field(strict=True, ge=1, le=64)
+    k: int | None = pydantic.Field(None, strict=True, ge=1, le=64)   # MCP and MOE; null for latent, finetune
+    policy: Literal[MODELS] | None = None   # the model (primitive_set.MODELS); absent: MCP
+    policy_options: dict | None = None
     state_size: Count
     goal_size: Count | None = None
     action_size: Count

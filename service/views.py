@@ -60,7 +60,8 @@ def event_view(row) -> Event:
 
 def primitive_set_summary(row) -> PrimitiveSetSummary:
     m = json.loads(row["manifest"])
-    return PrimitiveSetSummary(id=row["id"], character=m["character"], k=m["k"], state_size=m["state_size"],
+    return PrimitiveSetSummary(id=row["id"], character=m["character"], model=m.get("policy") or "mcp", k=m.get("k"),
+                               state_size=m["state_size"],
                                goal_size=m.get("goal_size"), action_size=m["action_size"], bundled=bool(row["bundled"]),
                                created_at=timestamp(row["created_at"]))
 

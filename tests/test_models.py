@@ -245,3 +245,28 @@ def test_latent_pretraining_resumes_exactly(tmp_path):
     a = load_file(str(tmp_path / "straight" / "checkpoint.safetensors"))
     b = load_file(str(tmp_path / "halves" / "checkpoint.safetensors"))
     assert a.keys() == b.keys() and [k for k in a if not torch.equal(a[k], b[k])] == []
+
+
+def test_the_service_takes_each_models_set_for_transfer_jobs(pretrained, tmp_path):
+    import warnings
+
+    from service_helpers import set_archive
+
+    from service.app import create_app
+    from service.config import Settings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # starlette's note on httpx versions
+        from fastapi.testclient import TestClient
+    model, out, _ = pretrained
+    with TestClient(create_app(Settings(data_dir=tmp_path / "data", workers=0))) as client:
+        r = client.post("/v1/primitive-sets", content=set_archive(out / "primitives"),
+                        headers={"Content-Type": "application/gzip"})
+        assert r.status_code == 201, r.text
+        shown = client.get(f"/v1/primitive-sets/{r.json()['id']}").json()
+        assert shown["model"] == model and shown["k"] == (4 if model == "moe" else None)
+        body = {"task": "heading", "primitive_set": shown["id"], "budget": 1000, "overrides": {"num_envs": 8}}
+        r = client.post("/v1/jobs", json={**body, "mode": "gating"})
+        if model == "finetune":   # trained whole: the mode that freezes its network is refused
+            assert r.status_code == 422 and r.json()["error"]["field"] == "mode"
+            r = client.post("/v1/jobs", json={**body, "mode": "gating+primitives"})
+        assert r.status_code == 201, r.text
