@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "Writes OUT/metrics.csv (one row per iteration), OUT/learning_curve.png, OUT/tensorboard/ "
                     "(view with `tensorboard --logdir OUT` after `pip install tensorboard`), OUT/checkpoint.safetensors "
                     "(every checkpoint_every "
-                    "samples, at the end and on Ctrl-C) and, for MCP, the primitive set OUT/primitives/ "
+                    "samples, at the end and on Ctrl-C) and, for every model but scratch, the primitive set OUT/primitives/ "
                     "(primitives.safetensors, pretrain_gating.safetensors, manifest.json). --resume continues a "
                     "run exactly from its last checkpoint (a larger --budget extends it).")
     p.add_argument("--character", default="humanoid", choices=characters.NAMES,
@@ -48,7 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="reference clips: files (.json/.txt keyframes, .bvh, .npz) or folders of them "
                         "(required but for the ant)")
     p.add_argument("--preset", default="mcp_humanoid",
-                   help="hyperparameters: a preset name (mcp_humanoid, scratch_humanoid, fast; fast_ant for the Ant) or a TOML file "
+                   help="hyperparameters: a preset name (the paper's MODEL_CHARACTER, e.g. mcp_humanoid, moe_biped, latent_trex; "
+                        "ours fast, fast_ant for the Ant) or a TOML file "
                         "(default mcp_humanoid)")
     p.add_argument("--budget", type=parse_samples, help="samples to train for, e.g. 20M or 500k, rounded up to whole iterations (default: the preset's)")
     p.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/NAME (created if missing)")
