@@ -98,8 +98,8 @@ def test_registry_names_makes_and_refuses():
         tasks.make("imitation", "humanoid", 2)
     with pytest.raises(ValueError, match="'heading' takes no clips"):
         tasks.make("heading", "humanoid", 2, clips=[clip])
-    with pytest.raises(ValueError, match="unknown physics backend 'warp'; known: native"):
-        tasks.make("heading", "humanoid", 2, backend="warp")
+    with pytest.raises(ValueError, match="unknown physics backend 'mjx'; known: native, warp"):
+        tasks.make("heading", "humanoid", 2, backend="mjx")
 
 
 #: The paper's Table 2: its eight rows, (task, character).

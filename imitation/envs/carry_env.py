@@ -96,8 +96,8 @@ class CarryEnv(DeliveryEnv):
     _snapshot_fields = DeliveryEnv._snapshot_fields + ("_weld",)
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
-                 config: CarryConfig | None = None, *, backend: str = "native"):
-        super().__init__(character, num_envs, seed, config, backend=backend)
+                 config: CarryConfig | None = None, *, backend: str = "native", device: str = "cpu"):
+        super().__init__(character, num_envs, seed, config, backend=backend, device=device)
         model = self.model
         self._box = self._object = self.character.body_id(BOX)
         self._box_geom = int(model.body_geomadr[self._box])

@@ -43,9 +43,9 @@ class DeliveryEnv(TransferEnv):
     _object: int  # body id of the object, set by the task's constructor
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
-                 config: DeliveryConfig | None = None, *, backend: str = "native"):
+                 config: DeliveryConfig | None = None, *, backend: str = "native", device: str = "cpu"):
         self._object_before = np.zeros((num_envs, 2))
-        super().__init__(character, num_envs, seed, config, backend=backend)
+        super().__init__(character, num_envs, seed, config, backend=backend, device=device)
 
     def _delivery_target(self) -> np.ndarray:
         """(N, K) where each object must go, world frame (K = 3 a point, 2 a point on the ground)."""

@@ -42,7 +42,8 @@ GATING_FORMAT = 1
 def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *, mode: str = "gating",
                    budget: int, seed: int = 0, preset: str = DEFAULT_PRESET, overrides: dict | None = None,
                    resume: bool = False, progress: bool = False,
-                   on_iteration: Callable[[dict], bool | None] | None = None, backend: str = "native") -> dict:
+                   on_iteration: Callable[[dict], bool | None] | None = None, backend: str = "native",
+                   device: str = "cpu") -> dict:
     """Train a gating network for ``task`` over the primitive set (folder or bundled name) for
     ``budget`` environment steps into ``out_dir`` (checkpoint.safetensors, metrics.csv,
     learning_curve.png, tensorboard/, and on success the artifact ``gating/``). ``on_iteration``
@@ -60,7 +61,7 @@ def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *,
         for key in ("mode", "primitive_set_sha256"):
             if saved.get(key) != meta[key]:
                 raise ValueError(f"{checkpoint}: {key} is {saved.get(key)!r} in the checkpoint, {meta[key]!r} now")
-    env = tasks.make(task, manifest["character"], cfg.num_envs, seed, backend=backend)
+    env = tasks.make(task, manifest["character"], cfg.num_envs, seed, backend=backend, device=device)
     if env.state_size != manifest["state_size"] or env.action_size != manifest["action_size"]:
         raise FieldError("primitive_set", f"the set's state/action sizes ({manifest['state_size']}, "
                                           f"{manifest['action_size']}) are not the task's ({env.state_size}, "

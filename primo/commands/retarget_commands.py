@@ -38,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "per clip, and OUT/" + REPORT + " listing every input with its status. A clip whose quality "
                     f"breaks a threshold (mean end-effector error > {t.end_effector_error_mean * 100:.0f} cm, "
                     f"foot penetration > {t.foot_penetration * 1000:.0f} mm, foot skating > {t.foot_skating} m/s, "
-                    f"heading off the source's by > 3 deg, a joint range clipping the source by > "
+                    f"heading off the source's by > {math.degrees(t.heading_error):.0f} deg, a joint range clipping the source by > "
                     f"{t.limit_excess} rad) is not written (unless --keep-unclean) and is listed with the reason; "
                     "a file that cannot be read or mapped is listed with its error and the exit status is 1.")
     p.add_argument("input", type=Path, help="source motion: .bvh, .json/.txt keyframes, .npz clip or character "
