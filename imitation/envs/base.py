@@ -55,9 +55,10 @@ class BatchEnv:
     _snapshot_fields: tuple[str, ...] = ("steps",)
 
     def _init_physics(self, character: str, num_envs: int, seed: int | None, physics_hz: float, control_hz: float,
-                      nthread: int, backend: str, edit: Callable | None = None) -> PhysicsBackend:
-        self.sim = make_physics(backend, character, num_envs, physics_hz, control_hz, nthread, edit)
-        self.backend = backend
+                      nthread: int, backend: str, edit: Callable | None = None,
+                      device: str = "cpu") -> PhysicsBackend:
+        self.sim = make_physics(backend, character, num_envs, physics_hz, control_hz, nthread, edit, device)
+        self.backend, self.device = backend, device
         self.character = self.sim.character
         self.model = self.sim.model
         self.num_envs = num_envs

@@ -105,7 +105,7 @@ class DirectionEnv(BatchEnv):
     _snapshot_fields = ("theta", "steps")
 
     def __init__(self, num_envs: int = 16, seed: int | None = None, config: DirectionConfig | None = None, *,
-                 character: str = "ant", backend: str = "native"):
+                 character: str = "ant", backend: str = "native", device: str = "cpu"):
         if character != "ant":
             raise ValueError(f"the direction task is defined for the ant, not the {character}")
         self.config = cfg = config or DirectionConfig()
@@ -114,7 +114,8 @@ class DirectionEnv(BatchEnv):
             raise ValueError(f"theta_range must be (low, high) with low <= high, got {cfg.theta_range}")
         if cfg.neutral_pose not in ("middle", "stand"):
             raise ValueError(f"neutral_pose must be 'middle' or 'stand', got {cfg.neutral_pose!r}")
-        self._init_physics("ant", num_envs, seed, cfg.physics_hz, cfg.control_hz, cfg.nthread, backend, edit=add_imu)
+        self._init_physics("ant", num_envs, seed, cfg.physics_hz, cfg.control_hz, cfg.nthread, backend, edit=add_imu,
+                           device=device)
         ch = self.character
         model = self.model
         self.state_size = ch.state_size

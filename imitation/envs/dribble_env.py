@@ -62,9 +62,9 @@ class DribbleEnv(DeliveryEnv):
     _snapshot_fields = DeliveryEnv._snapshot_fields + ("target",)
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
-                 config: DribbleConfig | None = None, *, backend: str = "native"):
+                 config: DribbleConfig | None = None, *, backend: str = "native", device: str = "cpu"):
         self.target = np.zeros((num_envs, 2))
-        super().__init__(character, num_envs, seed, config, backend=backend)
+        super().__init__(character, num_envs, seed, config, backend=backend, device=device)
         self._ball = self._object = self.character.body_id(BALL)
         self._ball_qpos = int(self.model.jnt_qposadr[self.model.body_jntadr[self._ball]])
         self.clearance = self.footprint(2 * self.config.ball_radius) + self.config.ball_radius  # m

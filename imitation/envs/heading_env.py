@@ -52,9 +52,9 @@ class HeadingEnv(TransferEnv):
     _snapshot_fields = TransferEnv._snapshot_fields + ("theta",)
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
-                 config: HeadingConfig | None = None, *, backend: str = "native"):
+                 config: HeadingConfig | None = None, *, backend: str = "native", device: str = "cpu"):
         self.theta = np.zeros(num_envs)
-        super().__init__(character, num_envs, seed, config, backend=backend)
+        super().__init__(character, num_envs, seed, config, backend=backend, device=device)
 
     def _reset_task(self, ids, qpos, qvel) -> None:
         self.theta[ids] = self.rng.uniform(0.0, 2.0 * math.pi, size=len(ids))

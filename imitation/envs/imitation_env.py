@@ -50,16 +50,17 @@ class ImitationEnv(BatchEnv):
 
     character: "humanoid", "biped" or "trex"; clips: files (BVH, keyframes, clip or
     character-motion .npz) or CharacterMotion objects; seed: everything random comes from it;
-    backend: the physics (``physics.BACKENDS``).
+    backend: the physics (``physics.BACKENDS``), on ``device`` ("cpu"; "cuda" for backend "warp").
     """
 
     Config = ImitationConfig
     _snapshot_fields = ("clip", "frame", "steps", "yaw", "offset", "_fresh", "_ahead_rows")
 
     def __init__(self, character: str, clips: list, num_envs: int = 16, seed: int | None = None,
-                 config: ImitationConfig | None = None, *, backend: str = "native"):
+                 config: ImitationConfig | None = None, *, backend: str = "native", device: str = "cpu"):
         self.config = cfg = config or ImitationConfig()
-        self._init_physics(character, num_envs, seed, cfg.physics_hz, cfg.control_hz, cfg.nthread, backend)
+        self._init_physics(character, num_envs, seed, cfg.physics_hz, cfg.control_hz, cfg.nthread, backend,
+                           device=device)
         ch = self.character
         model = ch.model
         self.ref = build_reference(ch, load_motions(ch, list(clips), cfg.control_hz), cfg.control_hz)

@@ -1,10 +1,13 @@
 """The seam between the batch envs and the physics: N simulations of one character (and a task's
 scene), stepped one control step a call, behind ``PhysicsBackend``.
 
-A backend is chosen by name (``backend="native"``, the default: ``sim.Simulation`` on
-``mujoco.batch.Batch``). Adding one (e.g. MuJoCo Warp) is one module whose class implements
+A backend is chosen by name and device: ``backend="native"`` (the default: ``sim.Simulation``
+on ``mujoco.batch.Batch``, ``device="cpu"`` only) or ``backend="warp"`` (``warp_sim.WarpSimulation``
+on MuJoCo Warp, ``device="cpu"`` or ``"cuda"``). Adding one is one module whose class implements
 ``PhysicsBackend`` plus one line in ``BACKENDS``; the task envs reach the physics only through
 this interface. Entries are "module:Class" strings, so naming the backends imports no physics.
+What every backend shares is here too: the character compiled with its ground sensors
+(``compile_character``) and what follows from the live arrays (``BatchPhysics``).
 """
 from __future__ import annotations
 
@@ -18,7 +21,12 @@ from .tasks import load
 #: name -> "module:Class" of a class implementing ``PhysicsBackend``.
 BACKENDS: dict[str, str] = {
     "native": "imitation.envs.sim:Simulation",
+    "warp": "imitation.envs.warp_sim:WarpSimulation",
 }
+#: The devices a backend may run on.
+DEVICES = ("cpu", "cuda")
+#: The floor geom every character's model has; the ground sensors look for contacts with it.
+FLOOR = "floor"
 
 
 @dataclass
@@ -42,7 +50,8 @@ class PhysicsBackend(Protocol):
     ``sensordata``. ``data(name)``: any other per-simulation field of ``mjData`` by name (e.g.
     ``cfrc_ext``, ``mocap_pos``, ``eq_active``, ``geom_xpos``), live and writable where MuJoCo
     lets one write it; ``model_field(name)``: a per-simulation copy of a field of ``mjModel``
-    (e.g. ``eq_data``), writable, (N, ...).
+    (e.g. ``eq_data``), writable, (N, ...). Built with ``device`` ("cpu", "cuda"): a backend
+    refuses, with a ValueError, a device it cannot run on.
     """
 
     character: object  # motion.characters.Character of the compiled model (with the task's scene)
@@ -93,12 +102,83 @@ def backend_names() -> list[str]:
 
 
 def make_physics(backend: str, character: str, num_envs: int, physics_hz: float, control_hz: float,
-                 nthread: int = 0, edit: Callable | None = None) -> PhysicsBackend:
-    """``num_envs`` simulations of ``character`` on the backend called ``backend``; ``edit``
-    (an MjSpec edit) adds a task's scene. An unknown backend is a ValueError naming the known ones."""
+                 nthread: int = 0, edit: Callable | None = None, device: str = "cpu") -> PhysicsBackend:
+    """``num_envs`` simulations of ``character`` on the backend called ``backend``, on ``device``;
+    ``edit`` (an MjSpec edit) adds a task's scene. An unknown backend or device is a ValueError
+    naming the known ones."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown physics backend {backend!r}; known: {', '.join(backend_names())}")
-    return load(BACKENDS[backend])(character, num_envs, physics_hz, control_hz, nthread=nthread, edit=edit)
+    if device not in DEVICES:
+        raise ValueError(f"unknown device {device!r}; known: {', '.join(DEVICES)}")
+    return load(BACKENDS[backend])(character, num_envs, physics_hz, control_hz, nthread=nthread, edit=edit,
+                                   device=device)
+
+
+def compile_character(character: str, num_envs: int, physics_hz: float, control_hz: float,
+                      edit: Callable | None = None):
+    """The character of every backend: ``motion.characters.load(character)`` at ``physics_hz``,
+    with a contact sensor (``found``) between each body with geoms but the feet and the floor
+    (``ground_<body>``), then the task's ``edit``. Returns (Character, substeps per control step);
+    rates that are not a whole multiple, or no simulations, are ValueErrors."""
+    import mujoco
+
+    from motion import characters
+
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+    substeps = physics_hz / control_hz
+    if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
+        raise ValueError(f"physics_hz ({physics_hz:g}) must be a whole multiple of control_hz ({control_hz:g})")
+    feet: tuple[str, ...] = characters.load(character).feet
+
+    def prepare(spec: mujoco.MjSpec) -> None:
+        spec.option.timestep = 1.0 / physics_hz
+        for body in spec.bodies:
+            if body.name and body.name != spec.worldbody.name and body.name not in feet and body.geoms:
+                spec.add_sensor(name=f"ground_{body.name}", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                                objtype=mujoco.mjtObj.mjOBJ_BODY, objname=body.name,
+                                reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=FLOOR, intprm=[1, 0, 1])
+        if edit is not None:  # the caller's own additions (sensors, sites), after these
+            edit(spec)
+
+    return characters.load(character, edit=prepare), int(round(substeps))
+
+
+class BatchPhysics:
+    """What follows from a backend's live arrays, the same on every backend: ``dt``, body
+    velocities, ground contact. A backend sets ``model``, ``num_envs``, ``control_hz`` and the
+    live arrays, then calls ``_init_derived``."""
+
+    model: object
+    num_envs: int
+    control_hz: float
+    xpos: np.ndarray
+    cvel: np.ndarray
+    subtree_com: np.ndarray
+    sensordata: np.ndarray
+
+    def _init_derived(self) -> None:
+        model = self.model
+        self._root_of_body = model.body_rootid.copy()
+        ground = [i for i in range(model.nsensor) if model.sensor(i).name.startswith("ground_")]
+        self._ground_adr = model.sensor_adr[np.array(ground, dtype=np.int64)]
+
+    @property
+    def dt(self) -> float:
+        """Seconds per control step."""
+        return 1.0 / self.control_hz
+
+    def body_velocities(self, ids: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """World linear velocity at each body's origin and angular velocity, (n, nbody, 3) each,
+        of simulations ``ids`` (all by default), from MuJoCo's com-based ``cvel`` (rotation
+        first, at the tree's subtree centre of mass)."""
+        return spatial_to_body_velocity(self.cvel[ids], self.xpos[ids], self.subtree_com[ids], self._root_of_body)
+
+    def ground_contact(self) -> np.ndarray:
+        """(N,) whether any body that is not a foot touches the ground."""
+        if len(self._ground_adr) == 0:
+            return np.zeros(self.num_envs, dtype=bool)
+        return (self.sensordata[:, self._ground_adr] > 0).any(axis=1)
 
 
 def spatial_to_body_velocity(cvel: np.ndarray, xpos: np.ndarray, subtree_com: np.ndarray,

@@ -3,8 +3,8 @@
 
 PD control runs inside MuJoCo: the characters' position actuators turn targets into torques at
 every substep, so a control step is one ``Batch.step(nstep=substeps)`` on the C++ thread pool.
-Ground contact of every body but the feet is read from MuJoCo contact sensors (``found``),
-added here to the character's spec, so termination comes from contacts, not heights.
+Ground contact of every body but the feet is read from MuJoCo contact sensors (``found``,
+``physics.compile_character``), so termination comes from contacts, not heights.
 """
 from __future__ import annotations
 
@@ -14,15 +14,10 @@ import mujoco
 import numpy as np
 from mujoco import batch
 
-from motion import characters
-from motion.characters import Character
-
-from .physics import StepErrors, spatial_to_body_velocity
-
-FLOOR = "floor"
+from .physics import BatchPhysics, StepErrors, compile_character
 
 
-class Simulation:
+class Simulation(BatchPhysics):
     """``num_envs`` simulations of ``character`` at ``physics_hz``, controlled at ``control_hz``.
 
     Bound live arrays, (N, ...): ``qpos``, ``qvel``, ``ctrl`` (state, writable) and ``xpos``,
@@ -31,27 +26,12 @@ class Simulation:
     """
 
     def __init__(self, character: str, num_envs: int, physics_hz: float, control_hz: float, nthread: int = 0,
-                 edit: Callable[[mujoco.MjSpec], None] | None = None):
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
-        substeps = physics_hz / control_hz
-        if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
-            raise ValueError(f"physics_hz ({physics_hz:g}) must be a whole multiple of control_hz ({control_hz:g})")
-        self.substeps = int(round(substeps))
+                 edit: Callable[[mujoco.MjSpec], None] | None = None, device: str = "cpu"):
+        if device != "cpu":
+            raise ValueError(f"the native physics backend runs on the CPU, not on {device!r}: "
+                             "backend='warp' runs on 'cuda'")
+        self.character, self.substeps = compile_character(character, num_envs, physics_hz, control_hz, edit)
         self.physics_hz, self.control_hz = float(physics_hz), float(control_hz)
-        feet: tuple[str, ...] = characters.load(character).feet
-
-        def prepare(spec: mujoco.MjSpec) -> None:
-            spec.option.timestep = 1.0 / physics_hz
-            for body in spec.bodies:
-                if body.name and body.name != spec.worldbody.name and body.name not in feet and body.geoms:
-                    spec.add_sensor(name=f"ground_{body.name}", type=mujoco.mjtSensor.mjSENS_CONTACT,
-                                    objtype=mujoco.mjtObj.mjOBJ_BODY, objname=body.name,
-                                    reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=FLOOR, intprm=[1, 0, 1])
-            if edit is not None:  # the caller's own additions (sensors, sites), after these
-                edit(spec)
-
-        self.character: Character = characters.load(character, edit=prepare)
         model = self.character.model
         self.model = model
         self.num_envs = num_envs
@@ -65,19 +45,11 @@ class Simulation:
         self.time = b.bind("time")
         self.qacc_warmstart = b.bind("qacc_warmstart")
         self._clock = np.array(self.time)
-        self._root_of_body = model.body_rootid.copy()
-        self._ground_sensors = np.array([i for i in range(model.nsensor)
-                                         if model.sensor(i).name.startswith("ground_")], dtype=np.int64)
-        self._ground_adr = model.sensor_adr[self._ground_sensors]
+        self._init_derived()
         # State beyond qpos and qvel that a task's scene may hold (tables, attachments): only where
         # the model has it, so that a character alone snapshots as before.
         self._scene_state = ((("mocap_pos", "mocap_quat") if model.nmocap else ())
                              + (("eq_active",) if model.neq else ()))
-
-    @property
-    def dt(self) -> float:
-        """Seconds per control step."""
-        return 1.0 / self.control_hz
 
     def _run(self, call) -> StepErrors:
         try:
@@ -138,18 +110,6 @@ class Simulation:
         self.qacc_warmstart[:] = arrays["qacc_warmstart"]
         self.time[:] = arrays["time"]
         self._clock[:] = arrays["clock"]
-
-    def body_velocities(self, ids: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
-        """World linear velocity at each body's origin and angular velocity, (n, nbody, 3) each,
-        of simulations ``ids`` (all by default), from MuJoCo's com-based ``cvel`` (rotation
-        first, at the tree's subtree centre of mass)."""
-        return spatial_to_body_velocity(self.cvel[ids], self.xpos[ids], self.subtree_com[ids], self._root_of_body)
-
-    def ground_contact(self) -> np.ndarray:
-        """(N,) whether any body that is not a foot touches the ground."""
-        if len(self._ground_adr) == 0:
-            return np.zeros(self.num_envs, dtype=bool)
-        return (self.sensordata[:, self._ground_adr] > 0).any(axis=1)
 
     def data(self, name: str) -> np.ndarray:
         """The live (N, ...) array of ``mjData`` field ``name`` of every simulation."""

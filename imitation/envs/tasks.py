@@ -10,7 +10,7 @@ service's API process, which lists tasks) imports neither MuJoCo nor torch; ``ma
 the env's module. Adding a task is its env's module plus one ``register_task`` line below.
 
 Every env class takes the keywords ``character``, ``num_envs``, ``seed``, ``config`` (its
-dataclass, ``Config``; None: the task's default) and ``backend`` (the physics,
+dataclass, ``Config``; None: the task's default), ``backend`` and ``device`` (the physics,
 ``physics.BACKENDS``), and ``clips`` where the task takes them.
 """
 from __future__ import annotations
@@ -48,7 +48,7 @@ class Task:
         return load(self.config) if self.config else self.env_class().Config()
 
     def make(self, character: str, num_envs: int, seed: int | None = None, *, clips=None, config=None,
-             backend: str = "native"):
+             backend: str = "native", device: str = "cpu"):
         """A batch env of this task for ``character``; a character it is not defined for, clips
         it does not take or missing clips it needs are ValueErrors saying so."""
         if character not in self.characters:
@@ -62,7 +62,7 @@ class Task:
             raise ValueError(f"task {self.name!r} takes no clips (the {character} has no motion data to imitate)")
         return self.env_class()(character=character, num_envs=num_envs, seed=seed,
                                 config=config if config is not None else self.default_config(),
-                                backend=backend, **kwargs)
+                                backend=backend, device=device, **kwargs)
 
 
 TASKS: dict[str, Task] = {}
@@ -86,9 +86,9 @@ def names(transfer: bool | None = None) -> list[str]:
 
 
 def make(name: str, character: str, num_envs: int, seed: int | None = None, *, clips=None, config=None,
-         backend: str = "native"):
+         backend: str = "native", device: str = "cpu"):
     """A batch env of task ``name`` for ``character`` (``Task.make``)."""
-    return get(name).make(character, num_envs, seed, clips=clips, config=config, backend=backend)
+    return get(name).make(character, num_envs, seed, clips=clips, config=config, backend=backend, device=device)
 
 
 def characters() -> list[str]:

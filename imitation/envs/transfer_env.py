@@ -70,10 +70,10 @@ class TransferEnv(BatchEnv, ABC):
     diagnostics: tuple[str, ...] = ()
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
-                 config: TransferConfig | None = None, *, backend: str = "native"):
+                 config: TransferConfig | None = None, *, backend: str = "native", device: str = "cpu"):
         self.config = cfg = config or self.Config()
         self._init_physics(character, num_envs, seed, cfg.physics_hz, cfg.control_hz, cfg.nthread, backend,
-                           edit=self._scene)
+                           edit=self._scene, device=device)
         model = self.model
         # The character is the tree under body 1; the scene's bodies, added after it, follow.
         in_character = model.body_rootid[1:] == 1

@@ -87,11 +87,12 @@ class TaskVecEnv(BatchVecEnv):
     """The Gymnasium ``VectorEnv`` of registered task ``task`` (see the module's docstring)."""
 
     def __init__(self, task: str, num_envs: int = 16, character: str | None = None, clips=None,
-                 seed: int | None = None, config=None, backend: str = "native", **overrides):
+                 seed: int | None = None, config=None, backend: str = "native", device: str = "cpu",
+                 **overrides):
         entry = tasks.get(task)
         cfg = configured(entry.gym_id, entry.default_config(), config, overrides)
         super().__init__(entry.make(character or entry.characters[0], num_envs, seed, clips=clips, config=cfg,
-                                    backend=backend))
+                                    backend=backend, device=device))
 
 
 def register() -> None:

@@ -1,0 +1,242 @@
+"""The MuJoCo Warp physics backend (``backend="warp"``): N simulations of one character as the
+worlds of one ``mujoco_warp`` model, on ``device="cpu"`` or ``"cuda"``; it implements
+``physics.PhysicsBackend`` with the native backend's semantics (``sim.Simulation``).
+
+The same compiled ``MjModel`` (``physics.compile_character``) is put on the device. A control
+step is MuJoCo's split step, as the native batch runs it: ``step2`` (actuation, constraint solve,
+integration) then ``step1`` (kinematics, collisions, position and velocity sensors at the new
+state), ``substeps`` times; on CUDA those launches are one captured graph. So after every call
+the derived fields (xpos, cvel, subtree_com, sensordata, geom poses) are current at the new
+state, and ``cfrc_ext`` is the last substep's, exactly as on the native backend.
+
+The seam stays numpy, float64: every field a caller reads or writes is a host array (N, ...)
+in the native backend's shapes, copied from the device after each call and, for the fields a
+caller may write (state, controls, mocap poses, active equalities, per-world ``eq_data``),
+back to it before the next one. MuJoCo Warp computes in float32, which is where the two
+backends' trajectories part (``tests/test_warp_backend.py`` states by how much).
+
+Failures: MuJoCo Warp neither raises nor resets a simulation that blows up; a world whose state
+is no longer finite or beyond MuJoCo's 1e10 bound, or whose contacts or constraints overflowed
+the buffers (sized here per world, ``nconmax``/``njmax``), is reported failed with its message
+(the caller resets it), never stepped on silently.
+
+Kernels compile on first use per model and are cached by Warp on disk (``~/.cache/warp``, or
+``WARP_CACHE_PATH``); a cached model loads in seconds.
+"""
+from __future__ import annotations
+
+import os
+from typing import Callable
+
+import numpy as np
+
+from .physics import BatchPhysics, StepErrors, compile_character
+
+#: Fields a caller may write, pushed to the device before each call (the rest are outputs).
+INPUTS = ("qpos", "qvel", "ctrl", "qacc_warmstart", "time", "mocap_pos", "mocap_quat", "eq_active",
+          "qfrc_applied", "xfrc_applied")
+#: MuJoCo's bound on state values (mjMAXVAL): beyond it the native backend resets a simulation.
+MAX_VALUE = 1e10
+#: Contacts and constraint rows allocated per world: a humanoid lying flat has about 30 contacts.
+NCONMAX = 96
+NJMAX = 512
+
+
+def _warp():
+    """warp and mujoco_warp, imported on first use (an optional dependency: ``pip install
+    -e .[warp]``), with Warp's start-up banner off."""
+    try:
+        import warp
+        # no start-up banner, no line per kernel module loaded (before mujoco_warp's import, which
+        # initialises Warp); warnings and errors still print
+        warp.config.quiet = True
+        warp.config.log_level = max(warp.config.log_level, warp.LOG_WARNING)
+        if os.environ.get("WARP_CACHE_PATH"):
+            warp.config.kernel_cache_dir = os.environ["WARP_CACHE_PATH"]
+        import mujoco_warp
+    except ImportError as e:
+        raise ImportError("backend='warp' needs MuJoCo Warp: pip install -e '.[warp]' "
+                          f"(with -c requirements.lock) ({e})") from e
+    warp.init()
+    return warp, mujoco_warp
+
+
+class WarpSimulation(BatchPhysics):
+    """``num_envs`` simulations of ``character`` at ``physics_hz``, controlled at ``control_hz``,
+    as MuJoCo Warp worlds on ``device``. Host arrays (N, ...), float64 where MuJoCo's are:
+    ``qpos``, ``qvel``, ``ctrl`` (writable), ``xpos``, ``xquat``, ``cvel``, ``subtree_com``,
+    ``sensordata``; ``data(name)``/``model_field(name)`` for other fields. ``nthread`` is
+    ignored (Warp schedules its own)."""
+
+    def __init__(self, character: str, num_envs: int, physics_hz: float, control_hz: float, nthread: int = 0,
+                 edit: Callable | None = None, device: str = "cpu"):
+        wp, mjw = _warp()
+        if device == "cuda" and not wp.is_cuda_available():
+            raise ValueError("device 'cuda': Warp finds no CUDA device on this machine (use device='cpu')")
+        self.device = device
+        self._wp, self._mjw = wp, mjw
+        self.character, self.substeps = compile_character(character, num_envs, physics_hz, control_hz, edit)
+        self.physics_hz, self.control_hz = float(physics_hz), float(control_hz)
+        model = self.model = self.character.model
+        self.num_envs = N = num_envs
+        with wp.ScopedDevice(device):
+            # eq_data per world: carry's weld is set where the box is when it is picked up.
+            self._m = mjw.put_model(model, batch_sizes={"eq_data": N} if model.neq else None)
+            self._m.opt.warn_overflow = 0  # overflows are reported as failures instead
+            self._d = mjw.make_data(model, nworld=N, nconmax=NCONMAX, njmax=NJMAX)
+        self._host: dict[str, np.ndarray] = {}
+        self._model_host: dict[str, np.ndarray] = {}
+        self.qpos, self.qvel, self.ctrl = self.data("qpos"), self.data("qvel"), self.data("ctrl")
+        self.xpos, self.xquat, self.cvel = self.data("xpos"), self.data("xquat"), self.data("cvel")
+        self.subtree_com, self.sensordata = self.data("subtree_com"), self.data("sensordata")
+        self.time, self.qacc_warmstart = self.data("time"), self.data("qacc_warmstart")
+        self._overflow = self._d.overflow
+        self._init_derived()
+        self._scene_state = ((("mocap_pos", "mocap_quat") if model.nmocap else ())
+                             + (("eq_active",) if model.neq else ()))
+        self._graph, self._warm = None, False
+        self._stale = True  # step1 (stages at the current state) has not run since the state changed
+
+    # --- host <-> device ------------------------------------------------------------------------
+
+    def data(self, name: str) -> np.ndarray:
+        """The host (N, ...) array of ``mjData`` field ``name`` of every simulation, in the
+        native backend's shape (matrices as 9 numbers); current after each call, and for the
+        fields a caller may write (``INPUTS``) taken to the device at the next call."""
+        if name not in self._host:
+            field = getattr(self._d, name, None)
+            if field is None or not hasattr(field, "numpy"):
+                raise KeyError(f"MuJoCo Warp's Data has no per-world field {name!r}")
+            value = field.numpy()
+            # float64 as MuJoCo's, flags as uint8 (the native eq_active), matrices flat
+            dtype = np.float64 if value.dtype.kind == "f" else np.uint8 if value.dtype == bool else value.dtype
+            if value.ndim == 4:
+                value = value.reshape(value.shape[0], value.shape[1], 9)
+            self._host[name] = value.astype(dtype)
+        return self._host[name]
+
+    def model_field(self, name: str) -> np.ndarray:
+        """A per-simulation (N, ...) copy of ``mjModel`` field ``name``, writable, taken to the
+        device at the next call. Only fields MuJoCo Warp batches per world: ``eq_data``."""
+        if name != "eq_data":
+            raise KeyError(f"backend 'warp' keeps only eq_data per simulation, not {name!r}")
+        if name not in self._model_host:
+            value = getattr(self.model, name)
+            self._model_host[name] = np.repeat(value[None].astype(np.float64), self.num_envs, axis=0)
+        return self._model_host[name]
+
+    def _push(self) -> None:
+        wp = self._wp
+        for name in INPUTS:
+            if name in self._host:
+                field, host = getattr(self._d, name), self._host[name]
+                field.assign(wp.array(host.astype(bool) if field.dtype == wp.bool else host, dtype=field.dtype,
+                                      device="cpu"))
+        if "eq_data" in self._model_host:
+            field = self._m.eq_data
+            host = self._model_host["eq_data"]
+            width = field.dtype._length_
+            padded = np.zeros(host.shape[:2] + (width,))
+            padded[..., :host.shape[2]] = host
+            field.assign(wp.array(padded, dtype=field.dtype, device="cpu"))
+
+    def _pull(self) -> None:
+        for name, host in self._host.items():
+            host[...] = getattr(self._d, name).numpy().reshape(host.shape)
+
+    # --- stepping -----------------------------------------------------------------------------
+
+    def _launch(self, stages_first: bool) -> None:
+        """``substeps`` split steps (with ``step1`` first where the stages are stale)."""
+        wp, mjw, m, d = self._wp, self._mjw, self._m, self._d
+        with wp.ScopedDevice(self.device):
+            if stages_first:
+                mjw.step1(m, d)
+            if self.device != "cuda" or not self._warm:
+                # on the CPU every time; on CUDA once eagerly, which loads every kernel module the
+                # graph below needs (a module cannot load while a graph is being captured)
+                for _ in range(self.substeps):
+                    mjw.step2(m, d)
+                    mjw.step1(m, d)
+                self._warm = True
+                return
+            if self._graph is None:
+                with wp.ScopedCapture() as capture:
+                    for _ in range(self.substeps):
+                        mjw.step2(m, d)
+                        mjw.step1(m, d)
+                self._graph = capture.graph
+            wp.capture_launch(self._graph)
+
+    def _failed(self, ids: np.ndarray | None = None) -> StepErrors:
+        """Simulations (of ``ids``, all by default) whose state blew up or whose buffers overflowed."""
+        ids = np.arange(self.num_envs) if ids is None else np.asarray(ids)
+        state = np.concatenate([self.qpos[ids], self.qvel[ids]], axis=1)
+        bad = ~(np.abs(state) <= MAX_VALUE).all(axis=1)  # NaN compares False
+        overflow = self._overflow.numpy()[ids] & 0b11111  # NEFC, NJMAX_NNZ, BROADPHASE, NARROWPHASE, CCD
+        failed = np.flatnonzero(bad | (overflow != 0))
+        messages = [f"unstable: NaN, Inf or values beyond {MAX_VALUE:g} (MuJoCo Warp)" if bad[i]
+                    else f"contact or constraint buffers overflowed (MuJoCo Warp: nconmax {NCONMAX}, njmax {NJMAX} "
+                         "per world)" for i in failed]
+        return StepErrors(ids[failed].astype(np.int64), messages)
+
+    def step(self, ctrl: np.ndarray) -> StepErrors:
+        """Apply PD targets ``ctrl`` (N, nu) rad and advance one control step. Simulations that
+        failed are returned for the caller to reset (their state is whatever Warp left)."""
+        self.ctrl[:] = ctrl
+        self._push()
+        self._launch(self._stale)
+        self._stale = False
+        self._pull()
+        return self._failed()
+
+    def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, forward: bool = True) -> StepErrors:
+        """Put simulations ``ids`` (k,) in state (qpos (k, nq), qvel (k, nv)) and, with
+        ``forward``, compute their kinematics (all worlds' stages at their state: the others'
+        are unchanged by it); without, they stay stale until the next ``step``."""
+        ids = np.asarray(ids, dtype=np.int64)
+        if len(ids) == 0:
+            return StepErrors.none()
+        self.qpos[ids] = qpos
+        self.qvel[ids] = qvel
+        self.qacc_warmstart[ids] = 0.0
+        self.time[ids] = 1.0
+        overflow = self._overflow.numpy()
+        if overflow[ids].any():
+            overflow[ids] = 0
+            self._overflow.assign(overflow)
+        self._stale = True
+        if not forward:
+            return StepErrors.none()
+        return self.forward(ids)
+
+    def forward(self, ids: np.ndarray | None = None) -> StepErrors:
+        """Compute the stages (kinematics, collisions, sensors) of every world at its state;
+        failures among ``ids`` (all by default) are returned."""
+        self._push()
+        wp, mjw = self._wp, self._mjw
+        with wp.ScopedDevice(self.device):
+            mjw.step1(self._m, self._d)
+        self._stale = False
+        self._pull()
+        return self._failed(ids)
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Everything the next step depends on (qpos, qvel, the solver's warm start, clocks, and
+        where the model has them the mocap poses and active equalities; a task that sets
+        ``eq_data`` snapshots its ``model_field`` itself, as on the native backend)."""
+        out = {"qpos": np.array(self.qpos), "qvel": np.array(self.qvel), "qacc_warmstart": np.array(self.qacc_warmstart),
+               "time": np.array(self.time)}
+        out.update({k: np.array(self.data(k)) for k in self._scene_state})
+        return out
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        """Return to a ``snapshot``: the next step continues exactly as it would have."""
+        if arrays["qpos"].shape != self.qpos.shape:
+            raise ValueError(f"the snapshot holds {arrays['qpos'].shape[0]} simulations of nq "
+                             f"{arrays['qpos'].shape[1]}, this batch {self.num_envs} of nq {self.model.nq}")
+        for k in self._scene_state:  # before set_state: its kinematics depend on them
+            self.data(k)[:] = arrays[k]
+        self.set_state(np.arange(self.num_envs), arrays["qpos"], arrays["qvel"])
+        self.qacc_warmstart[:] = arrays["qacc_warmstart"]
+        self.time[:] = arrays["time"]

@@ -1,0 +1,222 @@
+"""The MuJoCo Warp backend (``backend="warp"``, ``device="cpu"`` here) against the native one.
+
+MuJoCo Warp computes in float32, MuJoCo in float64. From the same start state one physics step
+differs by float32 rounding (~1e-7 m); contacts amplify it: a native run whose start state is
+merely rounded to float32 departs from the unrounded one exactly as far as the warp run does
+(measured, imitation PD replay, 8 envs: qpos 1.2e-2 after one control step, 5.1e-2 after 1 s,
+on both). So the trajectories are compared with tolerances that bound that chaos for each
+task, measured over 1 s (30 control steps, 8 envs, max over steps and envs; the tolerances are
+about 3 times these): imitation (PD replay of the reference) qpos 5e-2, reward terms 6e-2, mean
+|state| 1.5e-2; heading/carry/dribble (small random actions from a standing start) qpos 0.24,
+reward terms 0.15, mean |state| 0.08; direction (the Ant) qpos 0.09, reward 0.29, mean |state|
+0.06. From float32-representable states, with the character off the ground, the two agree to
+float32 precision (asserted below), and started from the same rounded state a native PD replay
+stays within 2.2e-6 of the warp one for 1 s.
+
+Kernels compile once per model and process (about 20-60 s each on a cold cache, on 2 busy
+cores; seconds once Warp's cache holds them): the rollouts are cached per task for the module.
+"""
+from __future__ import annotations
+
+import dataclasses
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco_warp")
+pytestmark = pytest.mark.warp  # `pytest -m "not warp"` leaves out this file's kernel compiles
+
+from conftest import REPO  # noqa: E402
+from imitation.envs import physics, tasks  # noqa: E402
+
+CLIPS = [REPO / "data_fixtures" / "humanoid" / "walk.json", REPO / "data_fixtures" / "humanoid" / "turn_left_fast.json"]
+STEPS = 30  # 1 s at 30 Hz
+N = 4
+
+#: task -> (character, action noise, tolerances: qpos (m, rad), reward and each term, mean |state|, mean |goal|)
+CASES = {
+    "imitation": ("humanoid", 0.0, dict(qpos=0.15, terms=0.15, state=0.05, goal=0.02)),
+    "heading": ("humanoid", 0.05, dict(qpos=0.6, terms=0.4, state=0.25, goal=0.25)),
+    "carry": ("humanoid", 0.05, dict(qpos=0.6, terms=0.4, state=0.25, goal=0.4)),
+    "dribble": ("humanoid", 0.05, dict(qpos=0.6, terms=0.4, state=0.25, goal=0.4)),
+    "direction": ("ant", 0.3, dict(qpos=0.3, terms=0.8, state=0.2, goal=0.15)),
+}
+#: Terms that switch on and off with single contacts at the last substep (the Ant's contact cost,
+#: Ant-v3's squared clipped cfrc_ext): compared by their mean over the run.
+SWITCHING = {"contact_cost"}
+
+
+def make(task: str, backend: str, num_envs: int = N, seed: int = 0, config=None):
+    character = CASES[task][0]
+    return tasks.make(task, character, num_envs, seed, clips=CLIPS if task == "imitation" else None,
+                      config=config, backend=backend, device="cpu")
+
+
+def actions_for(env, task: str, rng: np.random.Generator, noise: float) -> np.ndarray:
+    """PD replay of the reference on the imitation task, small random actions on the others."""
+    a = noise * rng.standard_normal((env.num_envs, env.action_size))
+    if task == "imitation":
+        hinges = env.model.jnt_qposadr[env.model.actuator_trnid[:, 0]]
+        a += env.actions_for(env.reference_qpos(1)[:, hinges])
+    return a
+
+
+@lru_cache(maxsize=None)
+def rollout(task: str, backend: str) -> dict[str, np.ndarray]:
+    """(T, N, ...) qpos, state, goal, reward, every reward term, terminated, truncated."""
+    env = make(task, backend)
+    state, goal = env.reset()
+    rng = np.random.default_rng(1)
+    rows: dict[str, list] = {"qpos": [np.array(env.sim.qpos)], "state": [state], "goal": [goal]}
+    for _ in range(STEPS):
+        # the actions from the native run's observations, so that both get the same sequence
+        a = actions_for(env, task, rng, CASES[task][1]) if backend == "native" else rollout(task, "native")["actions"][_]
+        state, goal, reward, terminated, truncated, info = env.step(a)
+        assert not info["errors"], info["errors"]
+        step = {"actions": a, "qpos": np.array(env.sim.qpos), "state": state, "goal": goal, "reward": reward,
+                "terminated": terminated, "truncated": truncated}
+        step.update({f"term.{k}": v for k, v in info.items() if isinstance(v, np.ndarray) and v.shape == (env.num_envs,)
+                     and k != "done"})
+        for k, v in step.items():
+            rows.setdefault(k, []).append(np.array(v))
+    return {k: np.stack(v) for k, v in rows.items()}
+
+
+@pytest.mark.parametrize("task", sorted(CASES))
+def test_both_backends_give_the_same_trajectories_for_one_second(task):
+    native, warp = rollout(task, "native"), rollout(task, "warp")
+    tol = CASES[task][2]
+    # the same reset (start states and goals are drawn on the host, kinematics in float32)
+    np.testing.assert_allclose(warp["qpos"][0], native["qpos"][0], atol=1e-5)
+    np.testing.assert_allclose(warp["state"][0], native["state"][0], atol=1e-4)
+    np.testing.assert_allclose(warp["goal"][0], native["goal"][0], atol=1e-4)
+    assert np.abs(warp["qpos"] - native["qpos"]).max() <= tol["qpos"]
+    assert np.abs(warp["state"] - native["state"]).mean() <= tol["state"]
+    assert np.abs(warp["goal"] - native["goal"]).mean() <= tol["goal"]
+    terms = ["reward"] + [k for k in native if k.startswith("term.")]
+    assert len(terms) > 1 and set(terms) <= set(warp)
+    for k in terms:
+        if k[5:] in SWITCHING:
+            assert abs(warp[k].mean() - native[k].mean()) <= 0.5 * native[k].mean() + 1e-9, k
+        else:
+            assert np.abs(warp[k] - native[k]).max() <= tol["terms"], (k, np.abs(warp[k] - native[k]).max())
+    np.testing.assert_array_equal(warp["terminated"], native["terminated"])
+    np.testing.assert_array_equal(warp["truncated"], native["truncated"])
+
+
+def test_falls_terminate_on_both_backends_within_a_step():
+    """A humanoid driven into the ground by constant actions falls on both backends: the same
+    environments terminate, each within one control step of the other backend (float32 moves
+    a contact's first substep; measured: 3 of 4 falls on the same step)."""
+    first = {}
+    for backend in ("native", "warp"):
+        env = make("heading", backend, seed=0)
+        env.reset()
+        push = 0.5 * np.random.default_rng(1).choice([-1.0, 1.0], size=(1, env.action_size))
+        ended = np.full(env.num_envs, -1)
+        for t in range(30):
+            terminated = env.step(np.repeat(push, env.num_envs, 0))[3]
+            ended[(ended < 0) & terminated] = t
+        first[backend] = ended
+    assert (first["native"] >= 0).sum() >= 3, first
+    np.testing.assert_array_equal(first["warp"] >= 0, first["native"] >= 0)
+    assert np.abs(first["warp"] - first["native"]).max() <= 1, first
+
+
+def test_off_the_ground_one_step_agrees_to_float32():
+    """From a float32-representable state in the air, one control step of random PD targets:
+    every field the seam offers agrees to float32 precision (the semantics: substeps, PD inside
+    the substeps, derived fields at the new state, sensors, body velocities)."""
+    sims = [physics.make_physics(b, "humanoid", 3, 240.0, 30.0) for b in ("native", "warp")]
+    model = sims[0].model
+    rng = np.random.default_rng(0)
+    qpos = np.tile(model.qpos0, (3, 1))
+    qpos[:, 2] += 1.0
+    qvel = 0.1 * rng.standard_normal((3, model.nv))
+    lo, hi = model.actuator_ctrlrange.T
+    ctrl = rng.uniform(lo, hi, (3, model.nu))
+    for sim in sims:
+        sim.data("geom_xmat")  # bound before the step: the native batch fills bound fields only
+        assert len(sim.set_state(np.arange(3), qpos.astype(np.float32), qvel.astype(np.float32)).ids) == 0
+        assert len(sim.step(ctrl).ids) == 0
+    native, warp = sims
+    for name, atol in (("qpos", 1e-4), ("qvel", 1e-3), ("xpos", 1e-4), ("xquat", 1e-4), ("subtree_com", 1e-4),
+                       ("cvel", 1e-3)):
+        np.testing.assert_allclose(getattr(warp, name), getattr(native, name), atol=atol, err_msg=name)
+    np.testing.assert_allclose(warp.data("geom_xmat"), native.data("geom_xmat"), atol=1e-4)
+    for a, b in zip(warp.body_velocities(), native.body_velocities()):
+        np.testing.assert_allclose(a, b, atol=1e-3)
+    assert not warp.ground_contact().any() and not native.ground_contact().any()
+    assert np.abs(native.qpos - qpos).max() > 1e-2  # it moved
+
+
+def test_warp_snapshot_restore_continues_exactly():
+    env = make("carry", "warp", num_envs=2, seed=0)
+    env.reset()
+    actions = np.random.default_rng(3).uniform(-0.2, 0.2, (6, 2, env.action_size))
+    for a in actions[:2]:
+        env.step(a)
+    arrays, meta = env.snapshot()
+    arrays = {k: v.copy() for k, v in arrays.items()}
+    expected = [env.step(a)[0] for a in actions[2:]]
+    other = make("carry", "warp", num_envs=2, seed=99)
+    other.reset()
+    other.restore(arrays, meta)
+    for a, e in zip(actions[2:], expected):
+        np.testing.assert_array_equal(other.step(a)[0], e)
+
+
+def test_carry_weld_holds_the_box_on_warp():
+    """Per-world eq_active and eq_data on MuJoCo Warp: the touched box is welded to the chest
+    of its own simulation only, and stays with it."""
+    from motion import quaternion as quat
+    env = make("carry", "warp", num_envs=2, seed=0)
+    env.reset()
+    env._mocap_pos[:, :, :2] = 50.0  # tables out of the way
+    qpos = np.array(env.sim.qpos)
+    chest = env.sim.xpos[:, env._holder] + [0.0, 0.0, 0.12]
+    b = env._box_qpos
+    qpos[:, b:b + 3] = chest
+    qpos[:, b] += 0.11 + env.config.box_half_size + np.array([-0.003, 0.05])
+    qpos[:, b + 3:b + 7] = quat.IDENTITY
+    assert len(env.sim.set_state(np.arange(2), qpos, np.zeros((2, env.model.nv))).ids) == 0
+    zeros = np.zeros((2, env.action_size))
+    env.step(zeros)
+    np.testing.assert_array_equal(env.held(), [True, False])
+    for _ in range(12):
+        terminated = env.step(zeros)[3]
+        assert not terminated.any()
+    assert env.sim.xpos[0, env._box, 2] > 1.0 and env.sim.xpos[1, env._box, 2] < 0.5
+
+
+def test_devices_and_backends_are_checked():
+    with pytest.raises(ValueError, match="unknown device 'tpu'; known: cpu, cuda"):
+        physics.make_physics("warp", "humanoid", 1, 240.0, 30.0, device="tpu")
+    with pytest.raises(ValueError, match="native physics backend runs on the CPU"):
+        physics.make_physics("native", "humanoid", 1, 240.0, 30.0, device="cuda")
+    import warp
+    if not warp.is_cuda_available():
+        with pytest.raises(ValueError, match="no CUDA device"):
+            physics.make_physics("warp", "humanoid", 1, 240.0, 30.0, device="cuda")
+
+
+def test_tiny_pretraining_on_warp_and_exact_resume(tmp_path):
+    """2,048 samples of PPO on backend='warp' (device cpu): a 1,024-sample run, and one stopped
+    halfway and resumed, which ends with the same checkpoint, bit for bit."""
+    import torch
+    from safetensors.torch import load_file
+
+    from imitation.learning.config import PPOConfig
+    from imitation.learning.pretrain import pretrain
+
+    # 64 worlds a step: on the CPU a warp step costs mostly its kernel launches, whatever the worlds
+    tiny = PPOConfig(num_envs=64, steps_per_env=8, minibatch=128, epochs=1, budget=1024, checkpoint_every=512)
+    straight = pretrain("humanoid", CLIPS, tiny, tmp_path / "straight", progress=False, backend="warp")
+    assert straight["samples"] == 1024 and np.isfinite(straight["reward"]) and straight["reward"] > 0
+    pretrain("humanoid", CLIPS, dataclasses.replace(tiny, budget=512), tmp_path / "resumed", progress=False,
+             backend="warp")
+    pretrain("humanoid", CLIPS, tiny, tmp_path / "resumed", resume=True, progress=False, backend="warp")
+    a = load_file(tmp_path / "straight" / "checkpoint.safetensors")
+    b = load_file(tmp_path / "resumed" / "checkpoint.safetensors")
+    assert a.keys() == b.keys() and [k for k in a if not torch.equal(a[k], b[k])] == []
