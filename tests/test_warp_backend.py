@@ -220,3 +220,23 @@ def test_tiny_pretraining_on_warp_and_exact_resume(tmp_path):
     a = load_file(tmp_path / "straight" / "checkpoint.safetensors")
     b = load_file(tmp_path / "resumed" / "checkpoint.safetensors")
     assert a.keys() == b.keys() and [k for k in a if not torch.equal(a[k], b[k])] == []
+
+
+def test_tiny_transfer_on_warp_and_the_gymnasium_env(tmp_path):
+    """A 512-sample gating run over the bundled humanoid primitives on backend='warp'; the
+    Gymnasium vector env takes backend= and device= too."""
+    import gymnasium
+
+    import imitation  # noqa: F401  (registers the Gymnasium ids)
+    from imitation.envs.warp_sim import WarpSimulation
+    from imitation.learning.transfer import train_transfer
+
+    overrides = {"num_envs": 64, "steps_per_env": 8, "minibatch": 128, "epochs": 1, "checkpoint_every": 512}
+    result = train_transfer("heading", "humanoid", tmp_path, budget=512, seed=0, overrides=overrides,
+                            backend="warp", device="cpu")
+    assert result["samples"] == 512 and result["artifact"] and np.isfinite(result["reward"])
+    env = gymnasium.make_vec("primo/Heading-v0", num_envs=2, seed=0, backend="warp", device="cpu")
+    obs, _ = env.reset(seed=0)
+    assert isinstance(env.unwrapped.env.sim, WarpSimulation)
+    obs, reward, terminated, truncated, _ = env.step(np.zeros((2, 28)))
+    assert obs["state"].shape == (2, 196) and obs["goal"].shape == (2, 2) and np.isfinite(reward).all()
