@@ -270,3 +270,19 @@ def test_the_service_takes_each_models_set_for_transfer_jobs(pretrained, tmp_pat
             assert r.status_code == 422 and r.json()["error"]["field"] == "mode"
             r = client.post("/v1/jobs", json={**body, "mode": "gating+primitives"})
         assert r.status_code == 201, r.text
+
+
+def test_scratch_trains_on_a_transfer_task_itself(tmp_path):
+    """Scratch (E.2) learns each transfer task from scratch: pretrain(task=...) with no set."""
+    from imitation.learning.evaluate import load_run
+    config = PPOConfig(policy="scratch", policy_options={"std": 0.2}, num_envs=4, steps_per_env=16, minibatch=32,
+                       budget=64, seed=4)
+    result = pretrain("humanoid", [], config, tmp_path, progress=False, task="heading")
+    assert result["samples"] == 64 and result["primitives"] is None and not (tmp_path / "primitives").exists()
+    _, meta = read_checkpoint(tmp_path / "checkpoint.safetensors")
+    assert meta["task"] == "heading" and meta["config"]["policy"] == "scratch"
+    act, run_meta = load_run(tmp_path)
+    env = tasks.make(run_meta["task"], "humanoid", 2, 0)
+    assert run_meta["task"] == "heading" and act(*env.reset(seed=1)).shape == (2, env.action_size)
+    with pytest.raises(ValueError, match="needs reference clips"):
+        pretrain("humanoid", [], config, tmp_path / "again", progress=False)   # imitation without clips

@@ -28,18 +28,20 @@ def file_hashes(clips: list) -> list[dict]:
 
 def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path, resume: bool = False,
              progress: bool = True, env_config=None, on_iteration: Callable[[dict], bool | None] | None = None,
-             backend: str = "native", device: str = "cpu") -> dict:
+             backend: str = "native", device: str = "cpu", task: str | None = None) -> dict:
     """Pre-train ``config.policy`` on ``character`` for ``config.budget`` samples on the
     character's pre-training task (``tasks.pretraining_task``: imitation of ``clips``; the
     direction task for the Ant, without clips), ``env_config`` that task's config (None: its
-    default). Writes into the run folder ``out_dir`` (``RunFolder``: checkpoint, metrics,
+    default). ``task``: another task of the registry instead (a transfer task, for the Scratch
+    baseline, which learns each transfer task from scratch; ``clips`` then only if it takes them).
+    Writes into the run folder ``out_dir`` (``RunFolder``: checkpoint, metrics,
     learning curve, tensorboard/) and, for a model that pre-trains a primitive set
     (``primitive_set.MODELS``: mcp, moe, latent, finetune), the set ``primitives/`` with the rest
     of the pre-trained policy beside it. ``backend``/``device``: the env's physics
     (``physics.BACKENDS``; the learner stays on the CPU). Returns the final metrics row plus paths."""
     cfg = config.validate()
     run_folder = RunFolder(out_dir)
-    task = tasks.pretraining_task(character)
+    task = task or tasks.pretraining_task(character)
     env = tasks.make(task, character, cfg.num_envs, cfg.seed, clips=clips, config=env_config, backend=backend,
                      device=device)
     torch.manual_seed(cfg.seed)
