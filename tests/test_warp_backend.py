@@ -240,3 +240,30 @@ def test_tiny_transfer_on_warp_and_the_gymnasium_env(tmp_path):
     assert isinstance(env.unwrapped.env.sim, WarpSimulation)
     obs, reward, terminated, truncated, _ = env.step(np.zeros((2, 28)))
     assert obs["state"].shape == (2, 196) and obs["goal"].shape == (2, 2) and np.isfinite(reward).all()
+
+
+def test_a_blow_up_fails_only_its_world_and_resets_it():
+    env = make("heading", "warp", num_envs=2, seed=0)
+    env.reset()
+    qvel = np.array(env.sim.qvel)
+    qvel[1, 6:] = 1e11  # beyond MuJoCo's bound on state values
+    env.sim.set_state(np.arange(2), np.array(env.sim.qpos), qvel, forward=False)
+    _, _, reward, terminated, _, info = env.step(np.zeros((2, env.action_size)))
+    assert list(info["errors"]) == [1] and "unstable" in info["errors"][1]
+    assert terminated.tolist() == [False, True] and reward[1] == 0.0
+    assert np.isfinite(env.sim.qvel).all() and np.abs(env.sim.qvel[1]).max() < 1e3  # reset
+    _, _, _, terminated, _, info = env.step(np.zeros((2, env.action_size)))
+    assert not info["errors"] and not terminated.any()
+
+
+def test_snapshots_restore_across_backends():
+    """A snapshot of either backend restores on the other (a run trained on one continues on the other, not bit for bit)."""
+    native, warp = make("heading", "native", num_envs=2, seed=0), make("heading", "warp", num_envs=2, seed=5)
+    native.reset()
+    warp.reset()
+    arrays, meta = native.snapshot()
+    warp.restore(arrays, meta)
+    np.testing.assert_allclose(warp.sim.qpos, native.sim.qpos, atol=1e-6)
+    arrays, meta = warp.snapshot()
+    native.restore(arrays, meta)
+    np.testing.assert_allclose(native.observe()[0], warp.observe()[0], atol=1e-4)

@@ -225,8 +225,10 @@ class WarpSimulation(BatchPhysics):
         """Everything the next step depends on (qpos, qvel, the solver's warm start, clocks, and
         where the model has them the mocap poses and active equalities; a task that sets
         ``eq_data`` snapshots its ``model_field`` itself, as on the native backend)."""
+        # "clock" as the native backend keeps it (there it tells MuJoCo's silent resets), so that a
+        # snapshot of either backend restores on the other
         out = {"qpos": np.array(self.qpos), "qvel": np.array(self.qvel), "qacc_warmstart": np.array(self.qacc_warmstart),
-               "time": np.array(self.time)}
+               "time": np.array(self.time), "clock": np.array(self.time)}
         out.update({k: np.array(self.data(k)) for k in self._scene_state})
         return out
 
