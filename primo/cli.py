@@ -12,7 +12,8 @@ from types import ModuleType
 
 from primo import __version__
 
-COMMAND_MODULES = ("motion_commands", "retarget_commands", "render_commands", "train_commands", "service_commands")
+COMMAND_MODULES = ("motion_commands", "retarget_commands", "render_commands", "train_commands", "transfer_commands",
+                   "service_commands")
 # The service's commands parse without the other modules: `primo serve`'s process (the API) then
 # imports neither MuJoCo nor torch (their parsers' choices and defaults come from motion/).
 LIGHT_COMMANDS = {"serve": "service_commands", "jobs": "service_commands"}

@@ -10,6 +10,7 @@ files).
     OUT/primitives/              pre-training of MCP: the exported primitive set
     OUT/gating/                  a transfer run: the gating artifact (gating.safetensors,
                                  manifest.json, and in mode gating+primitives primitives.safetensors)
+    OUT/evaluation.json          a transfer run: its evaluation (``comparison.evaluate_run``)
 """
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ LEARNING_CURVE = "learning_curve.png"
 TENSORBOARD = "tensorboard"
 PRIMITIVES = "primitives"
 GATING = "gating"
+EVALUATION = "evaluation.json"
 #: The gating artifact's files (in ``GATING``).
 GATING_WEIGHTS, GATING_MANIFEST, GATING_PRIMITIVES = "gating.safetensors", "manifest.json", "primitives.safetensors"
 
@@ -57,3 +59,7 @@ class RunFolder:
     @property
     def gating(self) -> Path:
         return self.path / GATING
+
+    @property
+    def evaluation(self) -> Path:
+        return self.path / EVALUATION

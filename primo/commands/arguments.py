@@ -3,6 +3,7 @@ jobs`` build their parsers without the motion or training modules (and so withou
 from __future__ import annotations
 
 import argparse
+import json
 import re
 
 
@@ -16,3 +17,14 @@ def parse_samples(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"sample count must be at least 1, got {text!r}")
     return value
+
+
+def key_value(text: str) -> tuple[str, object]:
+    """KEY=VALUE with VALUE read as JSON when it is JSON (8, 3e-4, true, "x"), else as text."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key.strip(), json.loads(value)
+    except json.JSONDecodeError:
+        return key.strip(), value

@@ -8,24 +8,13 @@ import os
 import sys
 from pathlib import Path
 
-from primo.commands.arguments import parse_samples
+from primo.commands.arguments import key_value, parse_samples
 
 DATA_DIR_ENV = "PRIMO_DATA_DIR"
 # Jobs' figures shown by `list` and `show`, in order.
 SHOWN = ("status", "task", "primitive_set", "mode", "budget", "samples", "reward", "episode_length", "eta_s",
          "attempt", "seed", "preset", "overrides", "metadata", "error", "artifacts", "created_at", "started_at",
          "finished_at")
-
-
-def key_value(text: str) -> tuple[str, object]:
-    """KEY=VALUE with VALUE read as JSON when it is JSON (8, 3e-4, true, "x"), else as text."""
-    key, sep, value = text.partition("=")
-    if not sep or not key.strip():
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    try:
-        return key.strip(), json.loads(value)
-    except json.JSONDecodeError:
-        return key.strip(), value
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -1,0 +1,329 @@
+"""Transfer runs compared over seeds: the one home of the seed-sweep logic (``primo transfer``,
+``primo compare`` and ``bench/transfer_seeds.py`` use it).
+
+A finished transfer run is a run folder with a gating artifact (``gating/manifest.json``) and
+``metrics.csv`` (``run_folder.RunFolder``). ``read_run`` reads what it trained (task, character,
+the set's model and identity, mode, start, budget, seed); ``evaluate_run`` evaluates it as the
+README does (``EvalSpec``: ``evaluate_gating`` over 32 episodes in 16 environments with seed 1,
+deterministic, next to uniform random actions), cached in the run folder's ``evaluation.json``
+(keyed by the spec and the gating weights' SHA-256); ``compare`` groups runs by what they trained
+(the cell of a Table-2-style table: rows task: character, columns the model, its set, the mode
+and the start), checks each row trained one budget and no seed twice, and gives each cell's mean
+and sample standard deviation (ddof=1) over seeds of the evaluated reward per step in [0, 1];
+``plot_curves`` draws the cells' learning curves (mean over seeds with a +-1 sample std band,
+x = environment steps), as the paper's Figure 9.
+
+Imports neither torch nor MuJoCo until a run is evaluated.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from primo.files import atomic_write_bytes, atomic_write_text
+
+from .run_folder import GATING_MANIFEST, GATING_WEIGHTS, RunFolder
+from .runlog import read_metrics
+
+EVALUATION_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    """How a transfer run is evaluated: ``episodes`` whole episodes over ``num_envs``
+    environments, starts and random actions drawn from ``seed`` (the README's figures: 32, 16, 1)."""
+
+    episodes: int = 32
+    num_envs: int = 16
+    seed: int = 1
+
+    def __post_init__(self):
+        for name in ("episodes", "num_envs"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Run:
+    """A finished transfer run: its folder and what its gating manifest says it trained."""
+
+    path: Path
+    task: str
+    character: str
+    model: str
+    k: int | None
+    set_label: str
+    set_sha256: str
+    mode: str
+    start: str
+    budget: int
+    seed: int
+    samples: int
+
+    @property
+    def row(self) -> tuple[str, str]:
+        """The Table-2 row: (task, character)."""
+        return self.task, self.character
+
+    @property
+    def cell(self) -> tuple:
+        """What the run trained but for its seed: its runs over seeds are one cell."""
+        return self.task, self.character, self.model, self.set_sha256, self.mode, self.start
+
+
+def read_run(path: str | Path) -> Run:
+    """The finished transfer run in ``path``; a ValueError naming the folder when it is missing,
+    not a transfer run, or not finished (no gating artifact yet)."""
+    folder = RunFolder(path)
+    manifest_path = folder.gating / GATING_MANIFEST
+    if not folder.path.is_dir():
+        raise ValueError(f"{folder.path}: no such run folder")
+    if not manifest_path.is_file():
+        unfinished = folder.checkpoint.is_file()
+        raise ValueError(f"{folder.path}: not a finished transfer run (no {folder.gating.name}/{GATING_MANIFEST}"
+                         + ("; it has a checkpoint: finish it with `primo transfer ... --resume`)" if unfinished
+                            else ")"))
+    try:
+        m = json.loads(manifest_path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{manifest_path}: not JSON ({e})") from None
+    if not isinstance(m, dict) or m.get("format") != "primo.gating":
+        raise ValueError(f"{manifest_path}: not a primo gating manifest")
+    try:
+        pset = m["primitive_set"]
+        return Run(path=folder.path, task=m["task"], character=m["character"], model=m.get("policy") or "mcp",
+                   k=m.get("k"), set_label=set_label(Path(pset["path"]), pset["name"]), set_sha256=pset["sha256"],
+                   mode=m["mode"], start=m.get("start", "default"),  # runs before start= had the default start
+                   budget=int(m["budget"]), seed=int(m["seed"]), samples=int(m["samples"]))
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{manifest_path}: missing or bad field {e}") from None
+
+
+def set_label(path: Path, name: str) -> str:
+    """A primitive set's name for a table: its folder's name, or for the ``primitives/`` folder
+    of a ``primo pretrain`` run, that run's."""
+    return path.parent.name if name == "primitives" and path.parent.name else name
+
+
+def check_request(run: Run, task: str, seed: int, budget: int, start: str) -> None:
+    """A ValueError when a finished run in the folder a request names trained something else."""
+    if (run.task, run.seed, run.budget, run.start) != (task, seed, budget, start):
+        raise ValueError(f"{run.path}: holds a finished run of {run.task}, seed {run.seed}, budget {run.budget:,}, "
+                         f"start {run.start}, not of {task}, seed {seed}, budget {budget:,}, start {start}")
+
+
+def figures(report: dict) -> dict:
+    """The README's columns from one ``evaluate_gating`` report: reward per step (in [0, 1]),
+    episode length (control steps), fall rate, then the task's diagnostics (per step means)."""
+    return {"reward_per_step": report["mean_reward_per_step"],
+            "episode_length": report["mean_episode_length"],
+            "fall_rate": report["fall_rate"], **report["diagnostics"]}
+
+
+def evaluate_run(run: Run, spec: EvalSpec = EvalSpec(), on_evaluate=None) -> dict:
+    """``{"policy": figures, "random": figures}`` of the run evaluated as ``spec`` says (see
+    ``figures``), from the run folder's ``evaluation.json`` when it holds this spec's evaluation of
+    these gating weights, else evaluated (``transfer.evaluate_gating``; ``on_evaluate(run)``
+    called first) and written there."""
+    folder = RunFolder(run.path)
+    key = {"format_version": EVALUATION_FORMAT, **dataclasses.asdict(spec),
+           "gating_sha256": hashlib.sha256((folder.gating / GATING_WEIGHTS).read_bytes()).hexdigest()}
+    try:
+        saved = json.loads(folder.evaluation.read_text())
+        if {k: saved.get(k) for k in key} == key:
+            return {"policy": saved["policy"], "random": saved["random"]}
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, AttributeError):
+        pass  # none yet, or of something else: evaluate
+    if on_evaluate is not None:
+        on_evaluate(run)
+    from .primitive_set import json_safe
+    from .transfer import evaluate_gating
+    report = evaluate_gating(folder.gating, episodes=spec.episodes, num_envs=spec.num_envs, seed=spec.seed,
+                             random_baseline=True)
+    result = json_safe({"policy": figures(report), "random": figures(report["random"])})  # NaN as None
+    atomic_write_text(folder.evaluation, json.dumps({**key, **result}, indent=2) + "\n")
+    return result
+
+
+def mean_std(values) -> tuple[float, float]:
+    """Mean and sample standard deviation (ddof=1; NaN for one value)."""
+    values = np.asarray(values, dtype=float)
+    return float(values.mean()), float(values.std(ddof=1)) if len(values) > 1 else math.nan
+
+
+@dataclass
+class Cell:
+    """A cell of the table: the runs of one configuration over seeds (sorted by seed), their
+    evaluations, the figures' mean and sample std over seeds."""
+
+    runs: list[Run]
+    evaluations: list[dict]
+    label: str = ""
+
+    @property
+    def first(self) -> Run:
+        return self.runs[0]
+
+    @property
+    def seeds(self) -> list[int]:
+        return [r.seed for r in self.runs]
+
+    def summary(self) -> dict:
+        """Each figure's {"mean", "std"} over seeds (the figures every seed has)."""
+        names = [k for k in self.evaluations[0]["policy"] if all(k in e["policy"] for e in self.evaluations)]
+        out = {}
+        for k in names:
+            mean, std = mean_std([e["policy"][k] if e["policy"][k] is not None else math.nan for e in self.evaluations])
+            out[k] = {"mean": mean, "std": std}
+        return out
+
+
+def column_label(run: Run, ambiguous: bool) -> str:
+    """The column a run's cell sits in: model (k), set, and mode and start where not the default."""
+    label = f"{run.model}" + (f" k={run.k}" if run.k else "") + f" ({run.set_label}"
+    label += f" {run.set_sha256[:8]})" if ambiguous else ")"
+    if run.mode != "gating":
+        label += f" {run.mode}"
+    if run.start != "default":
+        label += f" start={run.start}"
+    return label
+
+
+def compare(paths: list[str | Path], spec: EvalSpec = EvalSpec(), progress=None) -> list[Cell]:
+    """The cells of the runs in ``paths`` (each a finished transfer run), ordered by row then
+    column, each evaluated as ``spec`` says. ValueErrors: a folder that is no finished run, one
+    folder given twice, two runs of one cell with the same seed, a row whose runs trained for
+    different budgets (each named). ``progress(run)`` is called before a run is evaluated (not
+    when its evaluation is cached)."""
+    runs, seen = [], {}
+    for p in paths:
+        run = read_run(p)
+        where = run.path.resolve()
+        if where in seen:
+            raise ValueError(f"{p}: given twice (also as {seen[where]})")
+        seen[where] = p
+        runs.append(run)
+    if not runs:
+        raise ValueError("no runs to compare")
+    budgets: dict[tuple, dict[int, Run]] = {}
+    for run in runs:
+        budgets.setdefault(run.row, {}).setdefault(run.budget, run)
+    for row, by_budget in budgets.items():
+        if len(by_budget) > 1:
+            named = ", ".join(f"{r.path} ({b:,} steps)" for b, r in sorted(by_budget.items()))
+            raise ValueError(f"{row[0]}: {row[1]}: runs of different budgets in one row ({named}): compare runs "
+                             "trained for one budget")
+    cells: dict[tuple, list[Run]] = {}
+    for run in runs:
+        cells.setdefault(run.cell, []).append(run)
+    for group in cells.values():
+        by_seed: dict[int, Run] = {}
+        for run in group:
+            if run.seed in by_seed:
+                raise ValueError(f"{run.path} and {by_seed[run.seed].path}: two runs of one configuration with "
+                                 f"seed {run.seed}")
+            by_seed[run.seed] = run
+        group.sort(key=lambda r: r.seed)
+    labels: dict[str, set] = {}
+    for group in cells.values():
+        labels.setdefault(column_label(group[0], False), set()).add(group[0].set_sha256)
+    out = []
+    for key in sorted(cells, key=lambda c: (c[0], c[1], column_label(cells[c][0], False))):
+        group = cells[key]
+        evaluations = []
+        for run in group:
+            evaluations.append(evaluate_run(run, spec, on_evaluate=progress))
+        ambiguous = len(labels[column_label(group[0], False)]) > 1
+        out.append(Cell(group, evaluations, column_label(group[0], ambiguous)))
+    return out
+
+
+def table(cells: list[Cell], spec: EvalSpec) -> str:
+    """Table 2's layout in Markdown: rows task: character, a column per model (set, mode,
+    start), cells mean +- sample std (n seeds) of the evaluated reward per step; the row's
+    budget and random actions' figure beside."""
+    columns = list(dict.fromkeys(c.label for c in cells))
+    rows = list(dict.fromkeys(c.first.row for c in cells))
+    lines = ["| task: character | budget | " + " | ".join(columns) + " | random actions |",
+             "|---" * (len(columns) + 3) + "|"]
+    for row in rows:
+        mine = {c.label: c for c in cells if c.first.row == row}
+        any_cell = next(iter(mine.values()))
+        entries = []
+        for label in columns:
+            cell = mine.get(label)
+            if cell is None:
+                entries.append("-")
+                continue
+            s = cell.summary()["reward_per_step"]
+            spread = f" ± {s['std']:.3f}" if len(cell.runs) > 1 else ""
+            entries.append(f"{s['mean']:.3f}{spread} ({len(cell.runs)} seed{'s' if len(cell.runs) > 1 else ''})")
+        random = any_cell.evaluations[0]["random"]["reward_per_step"]
+        lines.append(f"| {row[0]}: {row[1]} | {any_cell.first.budget:,} | " + " | ".join(entries)
+                     + f" | {random:.3f} |")
+    lines.append("")
+    lines.append(f"Evaluated reward per step in [0, 1]: mean ± sample std over seeds, each seed's policy played "
+                 f"deterministically for {spec.episodes} episodes ({spec.num_envs} environments, seed {spec.seed}); "
+                 "random actions: uniform in [-1, 1], the same episodes.")
+    return "\n".join(lines)
+
+
+def curve(run: Run) -> tuple[np.ndarray, np.ndarray]:
+    """The run's learning curve from metrics.csv: environment steps (S,) and the training reward
+    per step in [0, 1] (S,) (the holdout Ant's normalised figure, as ``transfer.task_figures``)."""
+    rows = read_metrics(RunFolder(run.path).metrics)
+    if not rows:
+        raise ValueError(f"{RunFolder(run.path).metrics}: no metrics rows")
+    key = "normalized_reward" if "normalized_reward" in rows[0] else "reward"
+    return (np.array([r["samples"] for r in rows], dtype=float), np.array([r[key] for r in rows], dtype=float))
+
+
+def mean_curve(runs: list[Run]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steps (S,), mean (S,) and sample std (S,; NaN for one run) of the runs' curves on the first
+    run's steps up to the shortest run's last one (others linearly interpolated)."""
+    curves = [curve(r) for r in runs]
+    end = min(x[-1] for x, _ in curves)
+    steps = curves[0][0][curves[0][0] <= end]
+    ys = np.stack([np.interp(steps, x, y) for x, y in curves])
+    std = ys.std(axis=0, ddof=1) if len(runs) > 1 else np.full(len(steps), np.nan)
+    return steps, ys.mean(axis=0), std
+
+
+def plot_curves(cells: list[Cell], path: str | Path) -> Path:
+    """Figure 9's learning curves: a panel per row (task: character), a line per cell (mean over
+    seeds of the training reward per step, +-1 sample std band), x = environment steps. Written
+    atomically as PNG; returns the path."""
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+    rows = list(dict.fromkeys(c.first.row for c in cells))
+    width = min(len(rows), 4)
+    height = math.ceil(len(rows) / width)
+    fig, axes = plt.subplots(height, width, figsize=(4.5 * width, 3.6 * height), squeeze=False)
+    for ax, row in zip(axes.flat, rows):
+        for cell in (c for c in cells if c.first.row == row):
+            steps, mean, std = mean_curve(cell.runs)
+            line, = ax.plot(steps, mean, label=f"{cell.label} (n={len(cell.runs)})")
+            if len(cell.runs) > 1:
+                ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.25, linewidth=0)
+        ax.set_title(f"{row[0]}: {row[1]}")
+        ax.set_xlabel("environment steps"), ax.set_ylabel("reward per step")
+        ax.set_ylim(0, 1), ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(rows):]:
+        ax.set_visible(False)
+    fig.suptitle("training reward per step: mean over seeds, band ±1 sample std", fontsize=9)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    path = Path(path)
+    atomic_write_bytes(path, buf.getvalue())
+    return path

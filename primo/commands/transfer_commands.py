@@ -1,0 +1,203 @@
+"""``primo transfer`` (train a transfer task over a pre-trained primitive set, then evaluate it)
+and ``primo compare`` (finished transfer runs over seeds as a Table-2-style table and Figure 9's
+learning curves). The seed-sweep logic lives in ``imitation.learning.comparison``."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+from primo.commands.arguments import key_value, parse_samples
+
+# A FieldError's field -> the flag that set it, so that the error names what the user typed.
+FLAGS = {"task": "--task", "primitive_set": "--primitive-set", "mode": "--mode", "budget": "--budget",
+         "seed": "--seed", "preset": "--preset", "start": "--start", "overrides": "--override"}
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "transfer", help="train a transfer task over a pre-trained primitive set, then evaluate it",
+        description="Train a fresh gating network (with mode gating+primitives the primitives too) for a transfer "
+                    "task over a pre-trained primitive set of any model (mcp, moe, latent, finetune), with PPO, for "
+                    "--budget environment steps into --out: OUT/metrics.csv, OUT/learning_curve.png, "
+                    "OUT/tensorboard/, OUT/checkpoint.safetensors (exact resume) and the artifact OUT/gating/. "
+                    "Then evaluate it as the README does (deterministic actions, --episodes episodes in --eval-envs "
+                    "environments, seed 1) next to uniform random actions, print the figures and keep them in "
+                    "OUT/evaluation.json (what `primo compare` reads). The character and the model are the set's.")
+    p.add_argument("--task", required=True, help="a transfer task: heading, carry, dribble (humanoid, biped, trex), "
+                                                 "holdout (ant)")
+    p.add_argument("--primitive-set", "--from", dest="primitive_set", required=True, metavar="SET",
+                   help="the pre-trained set: a bundled set's name (humanoid, biped, ant), a set folder, or a "
+                        "`primo pretrain` run folder (its primitives/)")
+    p.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/NAME (created if missing)")
+    p.add_argument("--mode", default="gating", choices=("gating", "gating+primitives"),
+                   help="train the gating network over frozen primitives (default), or tune the primitives too "
+                        "(a finetune set: gating+primitives only)")
+    p.add_argument("--budget", type=parse_samples, default=1_000_000,
+                   help="environment steps, e.g. 1M or 500k, rounded up to whole iterations (default 1M)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the training (default 0)")
+    p.add_argument("--preset", default="fast_transfer", metavar="NAME|FILE.toml",
+                   help="hyperparameters: a preset's name (fast_transfer, ours and the default; the paper's "
+                        "MODEL_transfer_CHARACTER, e.g. mcp_transfer_humanoid) or a TOML file of PPOConfig fields "
+                        "(its settings are recorded as overrides over fast_transfer; its policy, budget and seed "
+                        "are not used: the set names the model, --budget and --seed the rest)")
+    p.add_argument("--override", type=key_value, action="append", default=[], metavar="KEY=VALUE",
+                   help="a PPO setting over the preset, e.g. num_envs=8 or policy_lr=1e-4 (repeatable)")
+    p.add_argument("--start", choices=("default", "reference"), default="default",
+                   help="where training episodes start: standing in the default pose (default), or in reference "
+                        "states of the set's pre-training corpus; evaluation always starts as the task defines")
+    p.add_argument("--backend", default="native", help="physics backend of the training: native (default) or warp")
+    p.add_argument("--device", default="cpu", help="device of the warp backend: cpu (default) or cuda")
+    p.add_argument("--episodes", type=int, default=32, help="episodes of the evaluation (default 32, the README's)")
+    p.add_argument("--eval-envs", type=int, default=16,
+                   help="environments of the evaluation (default 16, the README's)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its checkpoint (exactly as an uninterrupted run; a larger "
+                        "--budget extends it)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object: the training result and the evaluation {policy, random}")
+    p.set_defaults(run=run_transfer)
+
+    p = sub.add_parser(
+        "compare", help="compare finished transfer runs over seeds: Table 2's table and Figure 9's curves",
+        description="Read finished transfer runs (folders of `primo transfer`, `bench/transfer_seeds.py` or a job's "
+                    "download with its metrics.csv), group them by what they trained (task, character, the set's "
+                    "model and weights, mode, start) and print a Table-2-style table: rows task: character, a "
+                    "column per model, cells the mean ± sample std over seeds (and their number) of the evaluated "
+                    "reward per step in [0, 1], with each row's budget and random actions. Each run is evaluated "
+                    "as `primo transfer` does (deterministic, --episodes episodes in --eval-envs environments, seed 1), "
+                    "from its evaluation.json when it holds that evaluation (else evaluated and written there). "
+                    "The runs of one row must share one budget, and a configuration may not repeat a seed.")
+    p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="finished transfer run folders")
+    p.add_argument("--episodes", type=int, default=32, help="episodes per evaluation (default 32, the README's)")
+    p.add_argument("--eval-envs", type=int, default=16,
+                   help="environments per evaluation (default 16, the README's)")
+    p.add_argument("--plot", type=Path, metavar="OUT.png",
+                   help="also write the learning curves: a panel per row, mean over seeds with a ±1 sample std "
+                        "band, x = environment steps")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    p.set_defaults(run=run_compare)
+
+
+def eval_spec(args):
+    """--episodes and --eval-envs as the evaluation's spec (seed 1, the README's)."""
+    from imitation.learning.comparison import EvalSpec
+    for flag, value in (("--episodes", args.episodes), ("--eval-envs", args.eval_envs)):
+        if value < 1:
+            raise ValueError(f"{flag}: must be at least 1, got {value}")
+    return EvalSpec(episodes=args.episodes, num_envs=args.eval_envs)
+
+
+def field_error(e) -> ValueError:
+    """A FieldError as the CLI's error: the flag, then the message."""
+    field = e.field.split(".")[0]
+    flag = FLAGS.get(field, e.field)
+    if field == "overrides" and "." in e.field:
+        flag = f"--override {e.field.split('.', 1)[1]}"
+    return ValueError(f"{flag}: {e.message}")
+
+
+def preset_and_overrides(preset: str, overrides: dict) -> tuple[str, dict]:
+    """``--preset`` and ``--override`` as train_transfer's preset name and overrides: a TOML file's
+    settings become overrides over the default preset (the flags' over them)."""
+    if not preset.endswith(".toml"):
+        return preset, overrides
+    from imitation.learning.config import PPOConfig, load_preset_file
+    from imitation.learning.transfer_request import DEFAULT_PRESET, FIXED_FIELDS
+    try:
+        config = load_preset_file(preset)
+    except ValueError as e:
+        raise ValueError(f"--preset: {e}") from None
+    settings = {f.name: getattr(config, f.name) for f in dataclasses.fields(PPOConfig) if f.name not in FIXED_FIELDS}
+    return DEFAULT_PRESET, {**settings, **overrides}
+
+
+def resolve_set(value: str) -> str:
+    """A `primo pretrain` run folder stands for its primitive set (RUN/primitives)."""
+    from imitation.learning.run_folder import RunFolder
+    from imitation.learning.primitive_set import MANIFEST
+    folder = RunFolder(value)
+    if folder.path.is_dir() and not (folder.path / MANIFEST).is_file() and (folder.primitives / MANIFEST).is_file():
+        return str(folder.primitives)
+    return value
+
+
+def run_transfer(args) -> int:
+    from imitation.learning import comparison
+    from imitation.learning.transfer import train_transfer
+    from imitation.learning.transfer_request import FieldError
+
+    spec = eval_spec(args)
+    preset, overrides = preset_and_overrides(args.preset, dict(args.override))
+    try:
+        result = train_transfer(args.task, resolve_set(args.primitive_set), args.out, mode=args.mode,
+                                budget=args.budget, seed=args.seed, preset=preset, overrides=overrides,
+                                resume=args.resume, progress=not args.no_progress, backend=args.backend,
+                                device=args.device, start=args.start)
+    except FieldError as e:
+        raise field_error(e) from None
+    if result["stopped"]:  # only an on_iteration callback stops a run; none here, but say so if it happens
+        raise ValueError(f"{args.out}: training stopped before its budget; continue it with --resume")
+    run = comparison.read_run(args.out)
+    evaluation = comparison.evaluate_run(run, spec)
+    if args.json:
+        from imitation.learning.primitive_set import json_safe
+        print(json.dumps(json_safe({"training": result, "evaluation": evaluation, "episodes": spec.episodes,
+                                    "num_envs": spec.num_envs, "eval_seed": spec.seed})))
+        return 0
+    print(f"trained {result['samples']:,} environment steps of {run.task} ({run.character}, {run.model} set "
+          f"{run.set_label}, mode {run.mode}, start {run.start}, seed {run.seed}) into {args.out}; artifact "
+          f"{result['artifact']}")
+    print(f"evaluated over {spec.episodes} episodes ({spec.num_envs} environments, seed {spec.seed}), "
+          "deterministic actions:")
+    print_figures(evaluation)
+    return 0
+
+
+def print_figures(evaluation: dict) -> None:
+    """The policy's and random actions' figures, one line each (reward per step in [0, 1])."""
+    extra = [k for k in evaluation["policy"] if k not in ("reward_per_step", "episode_length", "fall_rate")]
+    print(f"{'':<8}{'reward/step':>12}{'episode len':>12}{'fall rate':>10}" + (f"  {', '.join(extra)}" if extra else ""))
+    for name in ("policy", "random"):
+        r = evaluation[name]
+        print(f"{name:<8}{r['reward_per_step']:>12.3f}{r['episode_length']:>12.1f}{r['fall_rate']:>10.2f}"
+              + (f"  {', '.join(format_number(r.get(k)) for k in extra)}" if extra else ""))
+
+
+def format_number(value) -> str:
+    return "nan" if value is None else f"{value:.3f}"
+
+
+def run_compare(args) -> int:
+    from imitation.learning import comparison
+
+    spec = eval_spec(args)
+    if args.plot is not None and args.plot.suffix.lower() != ".png":
+        raise ValueError(f"--plot {args.plot}: must be a .png file")
+    say = (lambda run: None) if args.json else (
+        lambda run: print(f"evaluating {run.path} ...", file=sys.stderr, flush=True))
+    cells = comparison.compare(args.runs, spec, progress=say)
+    plot = str(comparison.plot_curves(cells, args.plot)) if args.plot is not None else None
+    if args.json:
+        print(json.dumps({"episodes": spec.episodes, "num_envs": spec.num_envs, "eval_seed": spec.seed, "plot": plot,
+                          "cells": [cell_json(c) for c in cells]}))
+        return 0
+    print(comparison.table(cells, spec))
+    if plot:
+        print(f"learning curves: {plot}")
+    return 0
+
+
+def cell_json(cell) -> dict:
+    """A cell as JSON: what it trained, its runs, the summary over seeds (a std of one seed: null)."""
+    from imitation.learning.primitive_set import json_safe
+    run = cell.first
+    return {"task": run.task, "character": run.character, "model": run.model, "k": run.k,
+            "primitive_set": run.set_label, "primitive_set_sha256": run.set_sha256, "mode": run.mode,
+            "start": run.start, "budget": run.budget, "label": cell.label, "seeds": cell.seeds,
+            "runs": [str(r.path) for r in cell.runs], "summary": json_safe(cell.summary()),
+            "per_seed": {str(r.seed): e["policy"] for r, e in zip(cell.runs, cell.evaluations)},
+            "random": cell.evaluations[0]["random"]}

@@ -1,0 +1,167 @@
+"""``primo transfer`` and ``primo compare`` end to end at tiny budgets (4 environments x 16 steps
+per iteration, 128 steps; evaluations of 2 episodes in 2 environments), their figures against
+``evaluate_gating`` called here, and their bad input (one line naming the flag or folder, exit 1)."""
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from imitation.learning.config import PPOConfig
+from imitation.learning.pretrain import pretrain
+from imitation.learning.runlog import read_metrics
+from imitation.learning.transfer import evaluate_gating
+from primo import cli
+
+CLIPS = [REPO / "data_fixtures" / "humanoid" / "walk.json"]
+# Tuned primitives with a large Adam step: two seeds' policies then differ, so the spread is real.
+TINY = ["--override", "num_envs=4", "--override", "steps_per_env=16", "--override", "minibatch=32",
+        "--override", "epochs=2", "--override", "optimizer=adam", "--override", "policy_lr=3e-3"]
+EVAL = ["--episodes", "2", "--eval-envs", "2"]
+
+
+def primo(capsys, *args):
+    """``primo ARGS`` in this process: (exit code, stdout, stderr)."""
+    capsys.readouterr()
+    try:
+        code = cli.main([str(a) for a in args])
+    except SystemExit as e:  # argparse's usage errors and --help
+        code = e.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.fixture(scope="module")
+def primitive_set(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pretrain")
+    pretrain("humanoid", CLIPS, PPOConfig(num_envs=4, steps_per_env=16, minibatch=32, budget=64,
+                                          policy_options={"k": 4}), out, progress=False)
+    return out   # a pretrain run folder: `primo transfer --from` takes it for its primitives/
+
+
+@pytest.fixture(scope="module")
+def runs(primitive_set, tmp_path_factory):
+    """Two seeds of one configuration, trained by `primo transfer --json`: {seed: (folder, output)}."""
+    root = tmp_path_factory.mktemp("transfer")
+    out = {}
+    for seed in (0, 1):
+        folder = root / f"seed_{seed}"
+        code = cli.main(["transfer", "--task", "heading", "--from", str(primitive_set), "--out", str(folder),
+                         "--mode", "gating+primitives", "--budget", "128", "--seed", str(seed), "--no-progress",
+                         "--json", *TINY, *EVAL])
+        assert code == 0
+        out[seed] = folder
+    return out
+
+
+def test_transfer_trains_and_prints_its_evaluation(primitive_set, runs, capsys, tmp_path):
+    folder = runs[0]
+    manifest = json.loads((folder / "gating" / "manifest.json").read_text())
+    assert (manifest["task"], manifest["seed"], manifest["samples"], manifest["mode"]) == ("heading", 0, 128,
+                                                                                          "gating+primitives")
+    assert manifest["overrides"]["policy_lr"] == 3e-3 and manifest["primitive_set"]["path"].endswith("primitives")
+    expected = evaluate_gating(folder / "gating", episodes=2, num_envs=2, seed=1, random_baseline=True)
+    # --resume of the finished run: trains nothing more, re-exports, prints the table
+    code, out, err = primo(capsys, "transfer", "--task", "heading", "--from", primitive_set, "--out", folder,
+                           "--mode", "gating+primitives", "--budget", "128", "--seed", "0", "--resume",
+                           "--no-progress", *TINY, *EVAL)
+    assert code == 0, err
+    lines = out.splitlines()
+    assert "128 environment steps of heading" in lines[0] and "seed 0" in lines[0]
+    policy, random = (next(line.split() for line in lines if line.startswith(n)) for n in ("policy", "random"))
+    assert float(policy[1]) == pytest.approx(expected["mean_reward_per_step"], abs=5e-4)
+    assert float(policy[2]) == pytest.approx(expected["mean_episode_length"], abs=0.05)
+    assert float(random[1]) == pytest.approx(expected["random"]["mean_reward_per_step"], abs=5e-4)
+    assert float(policy[1]) != float(random[1])
+
+
+def test_compare_gives_the_mean_and_sample_std_over_seeds(runs, capsys, tmp_path):
+    plot = tmp_path / "curves.png"
+    code, out, err = primo(capsys, "compare", runs[0], runs[1], *EVAL, "--plot", plot, "--json")
+    assert code == 0, err
+    result = json.loads(out)
+    (cell,) = result["cells"]
+    rewards = [evaluate_gating(runs[s] / "gating", episodes=2, num_envs=2, seed=1)["mean_reward_per_step"]
+               for s in (0, 1)]
+    assert rewards[0] != pytest.approx(rewards[1])   # the seeds differ: the spread is measured, not zero
+    summary = cell["summary"]["reward_per_step"]
+    assert summary["mean"] == pytest.approx(np.mean(rewards), rel=1e-9)
+    assert summary["std"] == pytest.approx(np.std(rewards, ddof=1), rel=1e-6)
+    assert (cell["seeds"], cell["budget"], cell["task"], cell["character"], cell["model"], cell["k"], cell["mode"]) \
+        == ([0, 1], 128, "heading", "humanoid", "mcp", 4, "gating+primitives")
+    random = evaluate_gating(runs[0] / "gating", episodes=2, num_envs=2, seed=1, random_baseline=True)["random"]
+    assert cell["random"]["reward_per_step"] == pytest.approx(random["mean_reward_per_step"], rel=1e-9)
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    from imitation.learning import comparison
+    steps, mean, std = comparison.mean_curve([comparison.read_run(runs[s]) for s in (0, 1)])
+    curves = [[r["reward"] for r in read_metrics(runs[s] / "metrics.csv")] for s in (0, 1)]
+    assert list(steps) == [64, 128] and np.allclose(mean, np.mean(curves, axis=0))
+    assert np.allclose(std, np.std(curves, axis=0, ddof=1))
+
+    code, out, err = primo(capsys, "compare", runs[0], runs[1], *EVAL)   # the table, from the cached evaluations
+    assert code == 0 and "evaluating" not in err, err
+    row = next(line for line in out.splitlines() if line.startswith("| heading: humanoid"))
+    assert f"{np.mean(rewards):.3f} ± {np.std(rewards, ddof=1):.3f} (2 seeds)" in row and "| 128 |" in row
+    assert "mcp k=4 (" in out and "gating+primitives" in out
+
+
+def test_compare_refuses_what_it_cannot_compare(primitive_set, runs, capsys, tmp_path):
+    other_budget = tmp_path / "budget_64"
+    code, _, err = primo(capsys, "transfer", "--task", "heading", "--from", primitive_set, "--out", other_budget,
+                         "--mode", "gating+primitives", "--budget", "64", "--seed", "2", "--no-progress", *TINY, *EVAL)
+    assert code == 0, err
+    twin = tmp_path / "twin"
+    shutil.copytree(runs[0], twin)
+    unfinished = tmp_path / "unfinished"
+    unfinished.mkdir()
+    (unfinished / "checkpoint.safetensors").write_bytes(b"")
+    for folders, message in [([tmp_path / "missing"], "missing: no such run folder"),
+                             ([tmp_path], "not a finished transfer run"),
+                             ([unfinished], "--resume"),
+                             ([runs[0], other_budget], "runs of different budgets in one row"),
+                             ([runs[0], twin], "two runs of one configuration with seed 0"),
+                             ([runs[0], runs[0]], "given twice")]:
+        code, out, err = primo(capsys, "compare", *folders, *EVAL)
+        assert code == 1 and message in err and len(err.strip().splitlines()) == 1, (message, err)
+        assert str(folders[-1].name) in err and out == ""
+    code, _, err = primo(capsys, "compare", runs[0], "--plot", tmp_path / "curves.jpg")
+    assert code == 1 and "--plot" in err
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--task", "juggle"], "--task: unknown transfer task 'juggle'"),
+    (["--task", "holdout"], "--primitive-set: the set is for the humanoid"),
+    (["--override", "learning_rate=1"], "--override learning_rate: unknown or fixed setting"),
+    (["--override", "num_envs=0"], "--override num_envs: num_envs must be at least 1"),
+    (["--preset", "no_such_preset"], "--preset: unknown preset"),
+    (["--preset", "no_such_file.toml"], "--preset: no_such_file.toml: no such preset file"),
+    (["--episodes", "0"], "--episodes: must be at least 1"),
+])
+def test_transfer_bad_input_names_the_flag(primitive_set, capsys, tmp_path, args, message):
+    request = {"--task": "heading", **dict(zip(args[::2], args[1::2]))}
+    flat = [x for kv in request.items() for x in kv]
+    code, out, err = primo(capsys, "transfer", "--from", primitive_set, "--out", tmp_path / "run", *flat)
+    assert code == 1 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "run" / "checkpoint.safetensors").exists()
+
+
+def test_transfer_takes_a_toml_preset_as_overrides(tmp_path):
+    from primo.commands.transfer_commands import preset_and_overrides
+    preset = tmp_path / "mine.toml"
+    preset.write_text("policy_lr = 1e-4\nnum_envs = 8\nbudget = 5\n")
+    name, overrides = preset_and_overrides(str(preset), {"num_envs": 4})
+    assert name == "fast_transfer" and overrides["policy_lr"] == 1e-4 and overrides["num_envs"] == 4
+    assert "budget" not in overrides and "policy" not in overrides
+    preset.write_text("learning_rate = 1\n")
+    with pytest.raises(ValueError, match="--preset: .*mine.toml: unknown key 'learning_rate'"):
+        preset_and_overrides(str(preset), {})
+
+
+def test_every_flag_has_help():
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    for name in ("transfer", "compare"):
+        for action in sub.choices[name]._actions:
+            assert action.help, (name, action.option_strings)
