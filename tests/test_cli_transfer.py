@@ -130,6 +130,48 @@ def test_compare_refuses_what_it_cannot_compare(primitive_set, runs, capsys, tmp
     assert code == 1 and "--plot" in err
 
 
+def test_compare_trains_a_grid_and_resumes_it(primitive_set, capsys, tmp_path):
+    """heading over the humanoid set (holdout is the Ant's: skipped), two seeds; a second call
+    trains only what the first left unfinished."""
+    from imitation.learning.transfer import train_transfer
+    out = tmp_path / "cmp"
+    tiny = dict(kv.split("=") for kv in TINY[1::2])
+    overrides = {k: (v if k == "optimizer" else float(v) if "e-" in v else int(v)) for k, v in tiny.items()}
+    grid = ["compare", "--tasks", "heading,holdout", "--sets", primitive_set, "--seeds", "0", "1", "--budget", "128",
+            "--out", out, "--no-progress", *TINY, *EVAL]
+    half = out / "heading_humanoid" / primitive_set.name / "seed_1"
+    stopped = train_transfer("heading", primitive_set / "primitives", half, budget=128, seed=1, overrides=overrides,
+                             on_iteration=lambda row: True)
+    assert stopped["stopped"] and stopped["samples"] == 64
+    code, out_text, err = primo(capsys, *grid)
+    assert code == 0, err
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert [(r["task"], r["seed"], r["folder"].endswith(f"seed_{r['seed']}")) for r in manifest["runs"]] == \
+        [("heading", 0, True), ("heading", 1, True)]
+    assert all(r["training_minutes"] is not None for r in manifest["runs"]) and "primo transfer --task heading" in \
+        manifest["runs"][0]["command"]
+    resumed = read_metrics(half / "metrics.csv")
+    assert [r["samples"] for r in resumed] == [64, 128]   # continued from its checkpoint, not restarted
+    table = (out / "table2.md").read_text()
+    assert "| heading: humanoid | 128 |" in table and "holdout" not in table and "(2 seeds)" in table
+    rows = (out / "table2.csv").read_text().splitlines()
+    assert len(rows) == 2 and rows[1].startswith("heading,humanoid,")
+    assert (out / "curves" / "heading_humanoid.png").read_bytes()[:4] == b"\x89PNG"
+    weights = (out / "heading_humanoid" / primitive_set.name / "seed_0" / "gating" / "gating.safetensors").read_bytes()
+    code, again, err = primo(capsys, *grid)   # everything finished: nothing trained, the same table
+    assert code == 0 and again == out_text, err
+    assert all(r["training_minutes"] is None for r in json.loads((out / "manifest.json").read_text())["runs"])
+    assert (out / "heading_humanoid" / primitive_set.name / "seed_0" / "gating" / "gating.safetensors").read_bytes() \
+        == weights
+    code, _, err = primo(capsys, *grid[:-len(TINY) - len(EVAL)], "--budget", "256", *EVAL)
+    assert code == 1 and "holds a finished run of heading, seed 0, budget 128" in err
+    code, _, err = primo(capsys, "compare", "--tasks", "heading", "--sets", primitive_set, "--budget", "64")
+    assert code == 1 and "--out missing" in err
+    code, _, err = primo(capsys, "compare", "--tasks", "holdout", "--sets", primitive_set, "--budget", "64",
+                         "--out", tmp_path / "none")
+    assert code == 1 and "no run: no set is of a character" in err
+
+
 @pytest.mark.parametrize("args, message", [
     (["--task", "juggle"], "--task: unknown transfer task 'juggle'"),
     (["--task", "holdout"], "--primitive-set: the set is for the humanoid"),

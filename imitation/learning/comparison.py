@@ -17,6 +17,7 @@ Imports neither torch nor MuJoCo until a run is evaluated.
 """
 from __future__ import annotations
 
+import csv
 import dataclasses
 import hashlib
 import io
@@ -113,11 +114,90 @@ def set_label(path: Path, name: str) -> str:
     return path.parent.name if name == "primitives" and path.parent.name else name
 
 
-def check_request(run: Run, task: str, seed: int, budget: int, start: str) -> None:
-    """A ValueError when a finished run in the folder a request names trained something else."""
-    if (run.task, run.seed, run.budget, run.start) != (task, seed, budget, start):
+@dataclass(frozen=True)
+class Request:
+    """One transfer run of a sweep: ``train_transfer``'s arguments but the folder."""
+
+    task: str
+    primitive_set: str
+    seed: int
+    budget: int
+    mode: str = "gating"
+    start: str = "default"
+    preset: str = "fast_transfer"
+    overrides: dict = dataclasses.field(default_factory=dict)
+
+    def describe(self) -> str:
+        return (f"{self.task}, seed {self.seed}, budget {self.budget:,}, mode {self.mode}, start {self.start}")
+
+
+def check_request(run: Run, request: Request) -> None:
+    """A ValueError when the finished run in the folder a request names trained something else
+    (another task, seed, budget, mode, start or primitive set)."""
+    from .primitive_set import resolve
+    from .transfer import weights_sha256
+    trained = (run.task, run.seed, run.budget, run.mode, run.start)
+    if trained != (request.task, request.seed, request.budget, request.mode, request.start):
         raise ValueError(f"{run.path}: holds a finished run of {run.task}, seed {run.seed}, budget {run.budget:,}, "
-                         f"start {run.start}, not of {task}, seed {seed}, budget {budget:,}, start {start}")
+                         f"mode {run.mode}, start {run.start}, not of {request.describe()} (another --out, or "
+                         "`primo transfer --resume` with a larger --budget to extend it)")
+    if weights_sha256(resolve(request.primitive_set)) != run.set_sha256:
+        raise ValueError(f"{run.path}: trained over another primitive set than {request.primitive_set}")
+
+
+def ensure_run(request: Request, out: str | Path, progress: bool = False) -> tuple[Run, float | None]:
+    """The finished run of ``request`` in ``out``: the one there (checked to be of this request),
+    else trained (continued from its checkpoint where ``out`` holds one: exact resume). Returns
+    the run and the minutes its training took (None when it was there)."""
+    import time
+    from .transfer import train_transfer
+    folder = RunFolder(out)
+    if (folder.gating / GATING_MANIFEST).is_file():
+        run = read_run(out)
+        check_request(run, request)
+        return run, None
+    began = time.perf_counter()
+    result = train_transfer(request.task, request.primitive_set, out, mode=request.mode, budget=request.budget,
+                            seed=request.seed, preset=request.preset, overrides=dict(request.overrides),
+                            start=request.start, resume=folder.checkpoint.is_file(), progress=progress)
+    if result["stopped"]:
+        raise ValueError(f"{out}: training stopped before its budget")
+    return read_run(out), (time.perf_counter() - began) / 60
+
+
+def grid(tasks: list[str], sets: list[str], seeds: list[int], budget: int, out: str | Path, *,
+         modes: tuple[str, ...] = ("gating",), start: str = "default", preset: str = "fast_transfer",
+         overrides: dict | None = None) -> list[tuple[Request, Path]]:
+    """The runs of a comparison: every task over every set of a character the task is defined
+    for (the others are Table 2's "-"), every mode and seed, each in its folder
+    ``out/TASK_CHARACTER/SET[_MODE]/seed_S``. A task or set that is unknown, or a grid with no
+    run, is a ValueError naming it."""
+    from imitation.envs import tasks as registry
+    from .primitive_set import read_manifest, resolve
+    known = registry.names(transfer=True)
+    characters = {}
+    for s in sets:
+        folder = resolve(s)
+        characters[s] = (read_manifest(folder)["character"], set_label(folder, folder.name))
+    labels = [label for _, label in characters.values()]
+    if len(set(labels)) < len(labels):
+        raise ValueError(f"sets with one name ({', '.join(labels)}): each set needs its own folder name")
+    out, runs = Path(out), []
+    for task in tasks:
+        if task not in known:
+            raise ValueError(f"unknown transfer task {task!r}; known: {', '.join(known)}")
+        for s in sets:
+            character, label = characters[s]
+            if character not in registry.get(task).characters:
+                continue
+            for mode in modes:
+                name = label if mode == "gating" else f"{label}_{mode.replace('+', '_')}"
+                for seed in seeds:
+                    request = Request(task, s, seed, budget, mode, start, preset, dict(overrides or {}))
+                    runs.append((request, out / f"{task}_{character}" / name / f"seed_{seed}"))
+    if not runs:
+        raise ValueError(f"no run: no set is of a character the tasks ({', '.join(tasks)}) are defined for")
+    return runs
 
 
 def figures(report: dict) -> dict:
@@ -276,6 +356,21 @@ def table(cells: list[Cell], spec: EvalSpec) -> str:
     return "\n".join(lines)
 
 
+def table_csv(cells: list[Cell]) -> str:
+    """The cells as CSV, one line each: what they trained, the seeds, the reward per step's mean
+    and sample std over seeds (empty for one seed), random actions'."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["task", "character", "column", "model", "k", "primitive_set", "primitive_set_sha256", "mode", "start",
+                "budget", "seeds", "n", "reward_mean", "reward_std", "random_reward"])
+    for c in cells:
+        r, s = c.first, c.summary()["reward_per_step"]
+        w.writerow([r.task, r.character, c.label, r.model, "" if r.k is None else r.k, r.set_label, r.set_sha256, r.mode,
+                    r.start, r.budget, " ".join(map(str, c.seeds)), len(c.runs), repr(s["mean"]),
+                    "" if math.isnan(s["std"]) else repr(s["std"]), repr(c.evaluations[0]["random"]["reward_per_step"])])
+    return buf.getvalue()
+
+
 def curve(run: Run) -> tuple[np.ndarray, np.ndarray]:
     """The run's learning curve from metrics.csv: environment steps (S,) and the training reward
     per step in [0, 1] (S,) (the holdout Ant's normalised figure, as ``transfer.task_figures``)."""
@@ -325,5 +420,6 @@ def plot_curves(cells: list[Cell], path: str | Path) -> Path:
     fig.savefig(buf, format="png", dpi=90)
     plt.close(fig)
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, buf.getvalue())
     return path

@@ -6,6 +6,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+import platform
+import subprocess
 import sys
 from pathlib import Path
 
@@ -62,22 +65,45 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run_transfer)
 
     p = sub.add_parser(
-        "compare", help="compare finished transfer runs over seeds: Table 2's table and Figure 9's curves",
-        description="Read finished transfer runs (folders of `primo transfer`, `bench/transfer_seeds.py` or a job's "
-                    "download with its metrics.csv), group them by what they trained (task, character, the set's "
-                    "model and weights, mode, start) and print a Table-2-style table: rows task: character, a "
-                    "column per model, cells the mean ± sample std over seeds (and their number) of the evaluated "
-                    "reward per step in [0, 1], with each row's budget and random actions. Each run is evaluated "
-                    "as `primo transfer` does (deterministic, --episodes episodes in --eval-envs environments, seed 1), "
-                    "from its evaluation.json when it holds that evaluation (else evaluated and written there). "
-                    "The runs of one row must share one budget, and a configuration may not repeat a seed.")
-    p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="finished transfer run folders")
+        "compare", help="compare transfer runs over seeds: Table 2's table and Figure 9's curves",
+        description="Compare finished transfer runs (RUN_DIR...: folders of `primo transfer` or "
+                    "`bench/transfer_seeds.py`), or train a grid of them first (--tasks, --sets, --seeds, --budget, "
+                    "--out: every task over every set of a character it is defined for, each mode and seed, into "
+                    "OUT/TASK_CHARACTER/SET[_MODE]/seed_S; finished runs are kept, unfinished ones resumed from "
+                    "their checkpoint). Runs are grouped by what they trained (task, character, the set's model and "
+                    "weights, mode, start) into a Table-2-style table: rows task: character, a column per model, "
+                    "cells the mean ± sample std over seeds (and their number) of the evaluated reward per step in "
+                    "[0, 1], with each row's budget and random actions. Each run is evaluated as `primo transfer` "
+                    "does (deterministic, --episodes episodes in --eval-envs environments, seed 1), from its "
+                    "evaluation.json when it holds that evaluation (else evaluated and written there). The runs of "
+                    "one row must share one budget, and a configuration may not repeat a seed. A grid also writes "
+                    "OUT/table2.md, OUT/table2.csv, OUT/curves/TASK_CHARACTER.png and OUT/manifest.json (every run's "
+                    "request, folder, `primo transfer` command and training time, the commit and the machine).")
+    p.add_argument("runs", nargs="*", type=Path, metavar="RUN_DIR", help="finished transfer run folders")
+    p.add_argument("--tasks", type=comma_list, metavar="T[,T...]",
+                   help="a grid's transfer tasks, e.g. heading,dribble")
+    p.add_argument("--sets", nargs="+", metavar="SET",
+                   help="a grid's primitive sets: bundled names, set folders or `primo pretrain` run folders (the "
+                        "model is each set's)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], metavar="S",
+                   help="a grid's training seeds (default 0 1 2)")
+    p.add_argument("--budget", type=parse_samples, help="a grid's environment steps per run, e.g. 1M")
+    p.add_argument("--out", type=Path, help="a grid's folder, e.g. runs/cmp")
+    p.add_argument("--modes", type=comma_list, default=["gating"], metavar="M[,M...]",
+                   help="a grid's modes: gating (default), gating+primitives, or both (Figure 8)")
+    p.add_argument("--start", choices=("default", "reference"), default="default",
+                   help="a grid's training starts (as for primo transfer)")
+    p.add_argument("--preset", default="fast_transfer", metavar="NAME|FILE.toml",
+                   help="a grid's hyperparameters (as for primo transfer; default fast_transfer)")
+    p.add_argument("--override", type=key_value, action="append", default=[], metavar="KEY=VALUE",
+                   help="a grid's PPO setting over the preset (repeatable)")
+    p.add_argument("--no-progress", action="store_true", help="a grid's training without progress bars")
     p.add_argument("--episodes", type=int, default=32, help="episodes per evaluation (default 32, the README's)")
     p.add_argument("--eval-envs", type=int, default=16,
                    help="environments per evaluation (default 16, the README's)")
     p.add_argument("--plot", type=Path, metavar="OUT.png",
-                   help="also write the learning curves: a panel per row, mean over seeds with a ±1 sample std "
-                        "band, x = environment steps")
+                   help="also write the learning curves into one PNG: a panel per row, mean over seeds with a ±1 "
+                        "sample std band, x = environment steps")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.set_defaults(run=run_compare)
 
@@ -171,24 +197,120 @@ def format_number(value) -> str:
     return "nan" if value is None else f"{value:.3f}"
 
 
+GRID_FLAGS = ("tasks", "sets", "budget", "out")
+
+
+def comma_list(text: str) -> list[str]:
+    """heading,dribble -> ["heading", "dribble"]."""
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list, got {text!r}")
+    return items
+
+
 def run_compare(args) -> int:
     from imitation.learning import comparison
 
     spec = eval_spec(args)
     if args.plot is not None and args.plot.suffix.lower() != ".png":
         raise ValueError(f"--plot {args.plot}: must be a .png file")
+    grid_given = [f"--{f}" for f in GRID_FLAGS if getattr(args, f) is not None]
+    if args.runs and grid_given:
+        raise ValueError(f"give finished RUN_DIRs or a grid ({', '.join(grid_given)}), not both")
+    if not args.runs and len(grid_given) < len(GRID_FLAGS):
+        missing = [f"--{f}" for f in GRID_FLAGS if getattr(args, f) is None]
+        raise ValueError("give finished RUN_DIRs, or a grid to train: " + ", ".join(missing) + " missing")
     say = (lambda run: None) if args.json else (
         lambda run: print(f"evaluating {run.path} ...", file=sys.stderr, flush=True))
-    cells = comparison.compare(args.runs, spec, progress=say)
+    trained = []
+    if args.runs:
+        folders = args.runs
+    else:
+        trained = train_grid(args)
+        folders = [t["folder"] for t in trained]
+    cells = comparison.compare(folders, spec, progress=say)
     plot = str(comparison.plot_curves(cells, args.plot)) if args.plot is not None else None
+    if trained:
+        write_grid_outputs(args, cells, spec, trained)
     if args.json:
-        print(json.dumps({"episodes": spec.episodes, "num_envs": spec.num_envs, "eval_seed": spec.seed, "plot": plot,
-                          "cells": [cell_json(c) for c in cells]}))
+        from imitation.learning.primitive_set import json_safe
+        print(json.dumps(json_safe({"episodes": spec.episodes, "num_envs": spec.num_envs, "eval_seed": spec.seed,
+                                    "plot": plot, "cells": [cell_json(c) for c in cells]})))
         return 0
     print(comparison.table(cells, spec))
     if plot:
         print(f"learning curves: {plot}")
+    if trained:
+        print(f"written: {args.out / 'table2.md'}, {args.out / 'table2.csv'}, {args.out / 'curves'}/, "
+              f"{args.out / 'manifest.json'}")
     return 0
+
+
+def train_grid(args) -> list[dict]:
+    """Train (or resume, or keep) every run of the grid; each run's request, folder and minutes."""
+    from imitation.learning import comparison
+    from imitation.learning.transfer_request import MODES, FieldError
+
+    for mode in args.modes:
+        if mode not in MODES:
+            raise ValueError(f"--modes: {mode!r} is not one of {', '.join(MODES)}")
+    if len(set(args.seeds)) < len(args.seeds):
+        raise ValueError(f"--seeds: a seed given twice ({' '.join(map(str, args.seeds))})")
+    preset, overrides = preset_and_overrides(args.preset, dict(args.override))
+    sets = [resolve_set(s) for s in args.sets]
+    try:
+        runs = comparison.grid(args.tasks, sets, args.seeds, args.budget, args.out, modes=tuple(args.modes),
+                               start=args.start, preset=preset, overrides=overrides)
+    except ValueError as e:
+        raise ValueError(f"--tasks/--sets: {e}") from None
+    done = []
+    for i, (request, folder) in enumerate(runs, 1):
+        if not args.json:
+            print(f"[{i}/{len(runs)}] {folder}", file=sys.stderr, flush=True)
+        try:
+            run, minutes = comparison.ensure_run(request, folder, progress=not (args.no_progress or args.json))
+        except FieldError as e:
+            raise field_error(e) from None
+        done.append({"folder": folder, "request": dataclasses.asdict(request), "minutes": minutes})
+    return done
+
+
+def transfer_command(trained: dict) -> str:
+    """The `primo transfer` command that trains one run of a grid (as the grid did)."""
+    import shlex
+    r = trained["request"]
+    words = ["primo", "transfer", "--task", r["task"], "--from", r["primitive_set"], "--out", str(trained["folder"]),
+             "--mode", r["mode"], "--budget", str(r["budget"]), "--seed", str(r["seed"]), "--start", r["start"],
+             "--preset", r["preset"]]
+    for key, value in r["overrides"].items():
+        words += ["--override", f"{key}={json.dumps(value)}"]
+    return shlex.join(words)
+
+
+def write_grid_outputs(args, cells, spec, trained) -> None:
+    """OUT/table2.md, table2.csv, curves/TASK_CHARACTER.png and manifest.json (atomic writes)."""
+    from imitation.learning import comparison
+    from imitation.learning.primitive_set import json_safe, software_versions
+    from primo.files import atomic_write_text
+
+    out = args.out
+    atomic_write_text(out / "table2.md", comparison.table(cells, spec) + "\n")
+    atomic_write_text(out / "table2.csv", comparison.table_csv(cells))
+    for row in dict.fromkeys(c.first.row for c in cells):
+        comparison.plot_curves([c for c in cells if c.first.row == row], out / "curves" / f"{row[0]}_{row[1]}.png")
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
+                                cwd=Path(__file__).resolve().parent).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    arguments = {k: (v if isinstance(v, (int, float, bool, type(None))) else
+                     [str(x) for x in v] if isinstance(v, list) else str(v)) for k, v in vars(args).items() if k != "run"}
+    manifest = {"arguments": arguments, "commit": commit, "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
+                                              "processor": platform.processor(), **software_versions()},
+                "evaluation": dataclasses.asdict(spec),
+                "runs": [{**t["request"], "folder": str(t["folder"]), "command": transfer_command(t),
+                          "training_minutes": t["minutes"]} for t in trained]}
+    atomic_write_text(out / "manifest.json", json.dumps(json_safe(manifest), indent=2) + "\n")
 
 
 def cell_json(cell) -> dict:
