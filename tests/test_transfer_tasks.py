@@ -453,6 +453,7 @@ def test_dribble_scene_goal_and_rewards():
     assert ((np.linalg.norm(ball[:, :2], axis=1) >= env.clearance - 1e-9)
             & (np.linalg.norm(ball[:, :2], axis=1) <= 10.0)).all()
     assert (np.linalg.norm(env.target - ball[:, :2], axis=1) <= 10.0).all()
+    np.testing.assert_allclose(env._start_distance, np.linalg.norm(env.target - ball[:, :2], axis=1))
     root, yaw = env.root_frame()
     c, s = np.cos(yaw), np.sin(yaw)
     for k, point in ((0, env.target), (3, ball[:, :2])):
@@ -476,6 +477,8 @@ def test_dribble_scene_goal_and_rewards():
         np.testing.assert_allclose(info["r_bp"], np.exp(-0.5 * np.square(env.target - ball[:, :2]).sum(1)))
         np.testing.assert_allclose(reward, 0.1 * info["r_cv"] + 0.1 * info["r_cp"] + 0.3 * info["r_bv"]
                                    + 0.5 * info["r_bp"])
+        # progress: how much nearer the ball is to the target than at the start (m).
+        np.testing.assert_allclose(info["progress"], env._start_distance - np.linalg.norm(env.target - ball[:, :2], axis=1))
         assert np.isfinite(goal).all()
 
 
@@ -532,6 +535,7 @@ def test_a_ball_rolling_to_the_target_raises_r_bv():
     assert info["r_bv"][0] > 0.999 and abs(info["r_bv"][1] - np.exp(-1.0)) < 1e-6
     assert info["r_bv"][2] < np.exp(-6.0)
     assert info["r_bp"][0] > info["r_bp"][1] > info["r_bp"][2]
+    assert info["progress"][0] > 0.03 and abs(info["progress"][1]) < 1e-3 and info["progress"][2] < -0.03
 
 
 def test_dribble_snapshot_restore_continues_exactly():
@@ -579,6 +583,10 @@ def test_direction_snapshot_restore_continues_exactly():
     ("primo/Holdout-v0", {}, 118, 2, 8),
     ("primo/Carry-v0", {"box_mass": 3.0}, 196, 27, 28),
     ("primo/Dribble-v0", {"ball_radius": 0.12}, 196, 16, 28),
+    ("primo/Heading-v0", {"character": "trex"}, 261, 2, 49),
+    ("primo/Carry-v0", {"character": "biped"}, 105, 27, 17),
+    ("primo/Dribble-v0", {"character": "biped"}, 105, 16, 17),
+    ("primo/Dribble-v0", {"character": "trex", "start": "default"}, 261, 16, 49),
 ])
 def test_gymnasium_make_vec(env_id, kwargs, state, goal, action):
     env = gymnasium.make_vec(env_id, num_envs=2, seed=0, **kwargs)

@@ -92,7 +92,7 @@ class CarryEnv(DeliveryEnv):
 
     Config = CarryConfig
     goal_size = 27
-    diagnostics = ("held",)  # 1 while the weld holds the box
+    diagnostics = DeliveryEnv.diagnostics + ("held",)  # held: 1 while the weld holds the box
     _snapshot_fields = DeliveryEnv._snapshot_fields + ("_weld",)
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,

@@ -37,19 +37,32 @@ class DeliveryConfig(TransferConfig):
 
 
 class DeliveryEnv(TransferEnv):
-    """``TransferEnv`` rewarded for moving body ``_object`` to ``_delivery_target()``."""
+    """``TransferEnv`` rewarded for moving body ``_object`` to ``_delivery_target()``.
+    Diagnostic ``progress`` (N,) m: how much nearer the object is to the target, horizontally,
+    than at the episode's start (above 0: it was moved towards the target)."""
 
     Config = DeliveryConfig
+    diagnostics = ("progress",)
     _object: int  # body id of the object, set by the task's constructor
+    _snapshot_fields = TransferEnv._snapshot_fields + ("_start_distance",)
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
                  config: DeliveryConfig | None = None, *, backend: str = "native", device: str = "cpu"):
         self._object_before = np.zeros((num_envs, 2))
+        self._start_distance = np.zeros(num_envs)
         super().__init__(character, num_envs, seed, config, backend=backend, device=device)
 
     def _delivery_target(self) -> np.ndarray:
         """(N, K) where each object must go, world frame (K = 3 a point, 2 a point on the ground)."""
         raise NotImplementedError
+
+    def _object_distance(self, ids=slice(None)) -> np.ndarray:
+        """(k,) horizontal distance (m) from each object to its target."""
+        return np.linalg.norm(self._delivery_target()[ids, :2] - self.sim.xpos[ids, self._object, :2], axis=1)
+
+    def _reset_envs(self, ids: np.ndarray) -> None:
+        super()._reset_envs(ids)
+        self._start_distance[ids] = self._object_distance(ids)
 
     def _before_step(self) -> None:
         self._object_before[:] = self.sim.xpos[:, self._object, :2]
@@ -60,6 +73,7 @@ class DeliveryEnv(TransferEnv):
         terms = delivery_terms(self.com(), com_velocity, obj, (obj[:, :2] - self._object_before) / self.sim.dt,
                                self._delivery_target(), cfg.target_speed, cfg.near, cfg.scales)
         terms["reward"] = sum(w * terms[k] for w, k in zip(cfg.weights, TERMS))
+        terms["progress"] = self._start_distance - self._object_distance()
         return terms
 
 

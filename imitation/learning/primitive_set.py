@@ -168,6 +168,26 @@ def read_manifest(path: str | Path) -> dict:
     return manifest
 
 
+def corpus_clips(manifest: dict) -> list[Path]:
+    """The clip files a set was pre-trained on (its manifest's ``clips``), each found as recorded
+    (relative to the working directory) or relative to the project's root, and checked against
+    the content hash the manifest records. A clip that is missing or has changed is a
+    ValueError naming it; a set pre-trained without clips (the Ant's) has an empty corpus."""
+    from motion.formats import content_sha256
+
+    root = BUNDLED.parent.parent
+    found = []
+    for entry in manifest.get("clips") or []:
+        recorded = Path(entry["file"])
+        path = next((p for p in (recorded, root / recorded) if p.is_file()), None)
+        if path is None:
+            raise ValueError(f"clip {entry['file']!r} of the set's corpus is not found (here or under {root})")
+        if content_sha256(path) != entry["content_sha256"]:
+            raise ValueError(f"clip {str(path)!r} is not the one the set was trained on (its content hash differs)")
+        found.append(path)
+    return found
+
+
 def check_primitives(path: str | Path, character: str | None = None, state_size: int | None = None,
                      action_size: int | None = None, k: int | None = None) -> tuple[Path, dict]:
     """(folder, manifest) of the primitive set at ``path`` (folder, its manifest.json or

@@ -17,6 +17,7 @@ primitive set it was trained over with its SHA-256, the budget, the final metric
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -43,25 +44,30 @@ def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *,
                    budget: int, seed: int = 0, preset: str = DEFAULT_PRESET, overrides: dict | None = None,
                    resume: bool = False, progress: bool = False,
                    on_iteration: Callable[[dict], bool | None] | None = None, backend: str = "native",
-                   device: str = "cpu") -> dict:
+                   device: str = "cpu", start: str = "default") -> dict:
     """Train a gating network for ``task`` over the primitive set (folder or bundled name) for
     ``budget`` environment steps into ``out_dir`` (checkpoint.safetensors, metrics.csv,
     learning_curve.png, tensorboard/, and on success the artifact ``gating/``). ``on_iteration``
     as in ``ppo.run_ppo`` (return True to stop at the iteration boundary, with a checkpoint).
-    Returns samples, reward, episode_length, stopped, and the paths (artifact None if stopped)."""
+    ``start``: where episodes start in training, "default" (the task's standing pose) or
+    "reference" (reference states of the set's pre-training corpus, ``TransferConfig.start``);
+    evaluation always starts as the task defines. Returns samples, reward, episode_length,
+    stopped, and the paths (artifact None if stopped)."""
     manifest = validate_request(task, primitive_set, mode, budget, preset, overrides, seed)
     folder = Path(manifest["path"])
     cfg = transfer_config(preset, overrides, budget, seed, manifest)
     run_folder = RunFolder(out_dir)
     checkpoint = run_folder.checkpoint
+    env_config = start_config(task, start, folder, manifest)
     meta = {"character": manifest["character"], "task": task, "mode": mode,
-            "primitive_set": str(folder), "primitive_set_sha256": weights_sha256(folder)}
+            "primitive_set": str(folder), "primitive_set_sha256": weights_sha256(folder), "start": start}
     if resume and checkpoint.exists():
         _, saved = read_checkpoint(checkpoint)
-        for key in ("mode", "primitive_set_sha256"):
-            if saved.get(key) != meta[key]:
-                raise ValueError(f"{checkpoint}: {key} is {saved.get(key)!r} in the checkpoint, {meta[key]!r} now")
-    env = tasks.make(task, manifest["character"], cfg.num_envs, seed, backend=backend, device=device)
+        for key in ("mode", "primitive_set_sha256", "start"):
+            recorded = saved.get(key, "default" if key == "start" else None)  # runs before start had the default
+            if recorded != meta[key]:
+                raise ValueError(f"{checkpoint}: {key} is {recorded!r} in the checkpoint, {meta[key]!r} now")
+    env = tasks.make(task, manifest["character"], cfg.num_envs, seed, config=env_config, backend=backend, device=device)
     if env.state_size != manifest["state_size"] or env.action_size != manifest["action_size"]:
         raise FieldError("primitive_set", f"the set's state/action sizes ({manifest['state_size']}, "
                                           f"{manifest['action_size']}) are not the task's ({env.state_size}, "
@@ -84,11 +90,32 @@ def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *,
             "policy": cfg.policy, "policy_options": cfg.policy_options,
             "state_size": env.state_size, "goal_size": env.goal_size, "action_size": env.action_size,
             "primitive_set": {"path": str(folder), "name": folder.name, "sha256": meta["primitive_set_sha256"]},
-            "budget": budget, "samples": run["samples"], "seed": seed, "preset": preset,
+            "budget": budget, "samples": run["samples"], "seed": seed, "preset": preset, "start": start,
             "overrides": overrides or {}, "final_metrics": final})
     return {"samples": run["samples"], "reward": final.get("reward"), "episode_length": final.get("episode_length"),
             "stopped": run["stopped"], "checkpoint": str(checkpoint), "metrics": str(run_folder.metrics),
             "learning_curve": str(run_folder.learning_curve), "artifact": str(artifact) if artifact else None}
+
+
+def start_config(task: str, start: str, folder: Path, manifest: dict):
+    """The task's config for training episodes that start as ``start`` says (None: the task's
+    default config, the "default" start); "reference" takes the set's corpus
+    (``primitive_set.corpus_clips``). An unknown start, a task without start states of its
+    own or a set without a corpus is a FieldError on ``start``."""
+    if start == "default":
+        return None
+    if start != "reference":
+        raise FieldError("start", f'must be "default" or "reference", not {start!r}')
+    default = tasks.get(task).default_config()
+    if not hasattr(default, "start"):
+        raise FieldError("start", f"task {task!r} has no reference start (its episodes start as the task defines)")
+    try:
+        clips = psets.corpus_clips(manifest)
+    except ValueError as e:
+        raise FieldError("start", f"the set {folder.name!r}: {e}") from None
+    if not clips:
+        raise FieldError("start", f"the set {folder.name!r} was pre-trained on no clips: there are no reference states")
+    return dataclasses.replace(default, start="reference", clips=tuple(str(c) for c in clips))
 
 
 def task_figures(row: dict) -> dict:
