@@ -267,3 +267,14 @@ def test_snapshots_restore_across_backends():
     arrays, meta = warp.snapshot()
     native.restore(arrays, meta)
     np.testing.assert_allclose(native.observe()[0], warp.observe()[0], atol=1e-4)
+
+
+def test_a_model_feature_warp_lacks_is_a_value_error_naming_it():
+    import mujoco
+
+    def noslip_discrete(spec: mujoco.MjSpec) -> None:  # MuJoCo Warp 4.0.0 has no noslip for this integrator
+        spec.option.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
+        spec.option.noslip_iterations = 1
+
+    with pytest.raises(ValueError, match="backend 'warp' cannot simulate the humanoid's model .*noslip"):
+        physics.make_physics("warp", "humanoid", 1, 240.0, 30.0, edit=noslip_discrete)

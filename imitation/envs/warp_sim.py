@@ -81,7 +81,11 @@ class WarpSimulation(BatchPhysics):
         self.num_envs = N = num_envs
         with wp.ScopedDevice(device):
             # eq_data per world: carry's weld is set where the box is when it is picked up.
-            self._m = mjw.put_model(model, batch_sizes={"eq_data": N} if model.neq else None)
+            try:
+                self._m = mjw.put_model(model, batch_sizes={"eq_data": N} if model.neq else None)
+            except NotImplementedError as e:  # a feature of the model MuJoCo Warp lacks
+                raise ValueError(f"backend 'warp' cannot simulate the {character}'s model with this task's scene: "
+                                 f"MuJoCo Warp {mjw.__version__} does not support {e}") from e
             self._m.opt.warn_overflow = 0  # overflows are reported as failures instead
             self._d = mjw.make_data(model, nworld=N, nconmax=NCONMAX, njmax=NJMAX)
         self._host: dict[str, np.ndarray] = {}
