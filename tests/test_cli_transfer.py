@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
-from conftest import REPO
+from conftest import REPO, SHARED, needs_shared
 from imitation.learning.config import PPOConfig
 from imitation.learning.pretrain import pretrain
 from imitation.learning.runlog import read_metrics
@@ -19,6 +19,8 @@ CLIPS = [REPO / "data_fixtures" / "humanoid" / "walk.json"]
 TINY = ["--override", "num_envs=4", "--override", "steps_per_env=16", "--override", "minibatch=32",
         "--override", "epochs=2", "--override", "optimizer=adam", "--override", "policy_lr=3e-3"]
 EVAL = ["--episodes", "2", "--eval-envs", "2"]
+TINY_OVERRIDES = {"num_envs": 4, "steps_per_env": 16, "minibatch": 32, "epochs": 2, "optimizer": "adam",
+                  "policy_lr": 3e-3}
 
 
 def primo(capsys, *args):
@@ -114,18 +116,24 @@ def test_compare_refuses_what_it_cannot_compare(primitive_set, runs, capsys, tmp
     assert code == 0, err
     twin = tmp_path / "twin"
     shutil.copytree(runs[0], twin)
+    from imitation.learning.transfer import train_transfer
     unfinished = tmp_path / "unfinished"
-    unfinished.mkdir()
-    (unfinished / "checkpoint.safetensors").write_bytes(b"")
+    train_transfer("heading", primitive_set / "primitives", unfinished, budget=128, overrides=TINY_OVERRIDES,
+                   on_iteration=lambda row: True)
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "checkpoint.safetensors").write_bytes(b"")
     for folders, message in [([tmp_path / "missing"], "missing: no such run folder"),
                              ([tmp_path], "not a finished transfer run"),
-                             ([unfinished], "--resume"),
+                             ([unfinished], "an unfinished transfer run (no gating/manifest.json; 64 of 128 steps)"),
+                             ([broken], "checkpoint.safetensors: not a primo checkpoint"),
+                             ([primitive_set], "a pre-training run (task imitation), not a transfer run"),
                              ([runs[0], other_budget], "runs of different budgets in one row"),
                              ([runs[0], twin], "two runs of one configuration with seed 0"),
                              ([runs[0], runs[0]], "given twice")]:
         code, out, err = primo(capsys, "compare", *folders, *EVAL)
         assert code == 1 and message in err and len(err.strip().splitlines()) == 1, (message, err)
-        assert str(folders[-1].name) in err and out == ""
+        assert folders[-1].name in err and out == ""
     code, _, err = primo(capsys, "compare", runs[0], "--plot", tmp_path / "curves.jpg")
     assert code == 1 and "--plot" in err
 
@@ -135,19 +143,19 @@ def test_compare_trains_a_grid_and_resumes_it(primitive_set, capsys, tmp_path):
     trains only what the first left unfinished."""
     from imitation.learning.transfer import train_transfer
     out = tmp_path / "cmp"
-    tiny = dict(kv.split("=") for kv in TINY[1::2])
-    overrides = {k: (v if k == "optimizer" else float(v) if "e-" in v else int(v)) for k, v in tiny.items()}
-    grid = ["compare", "--tasks", "heading,holdout", "--sets", primitive_set, "--seeds", "0", "1", "--budget", "128",
-            "--out", out, "--no-progress", *TINY, *EVAL]
+    grid = ["compare", "--tasks", "heading,holdout", "--sets", primitive_set, "scratch:humanoid", "--seeds", "0", "1",
+            "--budget", "128", "--out", out, "--no-progress", *TINY, *EVAL]
     half = out / "heading_humanoid" / primitive_set.name / "seed_1"
-    stopped = train_transfer("heading", primitive_set / "primitives", half, budget=128, seed=1, overrides=overrides,
+    stopped = train_transfer("heading", primitive_set / "primitives", half, budget=128, seed=1, overrides=TINY_OVERRIDES,
                              on_iteration=lambda row: True)
     assert stopped["stopped"] and stopped["samples"] == 64
     code, out_text, err = primo(capsys, *grid)
     assert code == 0, err
     manifest = json.loads((out / "manifest.json").read_text())
-    assert [(r["task"], r["seed"], r["folder"].endswith(f"seed_{r['seed']}")) for r in manifest["runs"]] == \
-        [("heading", 0, True), ("heading", 1, True)]
+    assert [(r["task"], r["primitive_set"], r["seed"]) for r in manifest["runs"]] == \
+        [("heading", str(primitive_set / "primitives"), 0), ("heading", str(primitive_set / "primitives"), 1),
+         ("heading", "scratch:humanoid", 0), ("heading", "scratch:humanoid", 1)]
+    assert manifest["runs"][2]["folder"].endswith("heading_humanoid/scratch/seed_0")
     assert all(r["training_minutes"] is not None for r in manifest["runs"]) and "primo transfer --task heading" in \
         manifest["runs"][0]["command"]
     resumed = read_metrics(half / "metrics.csv")
@@ -155,7 +163,8 @@ def test_compare_trains_a_grid_and_resumes_it(primitive_set, capsys, tmp_path):
     table = (out / "table2.md").read_text()
     assert "| heading: humanoid | 128 |" in table and "holdout" not in table and "(2 seeds)" in table
     rows = (out / "table2.csv").read_text().splitlines()
-    assert len(rows) == 2 and rows[1].startswith("heading,humanoid,")
+    assert len(rows) == 3 and rows[1].startswith("heading,humanoid,scratch,scratch,")   # the paper's column order
+    assert "| heading: humanoid | 0.965 ± 0.010 | 0.970 ± 0.003 |" in table   # the paper's figures beside
     assert (out / "curves" / "heading_humanoid.png").read_bytes()[:4] == b"\x89PNG"
     weights = (out / "heading_humanoid" / primitive_set.name / "seed_0" / "gating" / "gating.safetensors").read_bytes()
     code, again, err = primo(capsys, *grid)   # everything finished: nothing trained, the same table
@@ -180,11 +189,13 @@ def test_compare_trains_a_grid_and_resumes_it(primitive_set, capsys, tmp_path):
     (["--preset", "no_such_preset"], "--preset: unknown preset"),
     (["--preset", "no_such_file.toml"], "--preset: no_such_file.toml: no such preset file"),
     (["--episodes", "0"], "--episodes: must be at least 1"),
+    (["--primitive-set", "scratch:ant"], "--primitive-set: task 'heading' is for humanoid, biped, trex, not the ant"),
+    (["--primitive-set", "scratch:humanoid", "--mode", "gating+primitives"], "--mode: Scratch trains its whole"),
 ])
 def test_transfer_bad_input_names_the_flag(primitive_set, capsys, tmp_path, args, message):
-    request = {"--task": "heading", **dict(zip(args[::2], args[1::2]))}
+    request = {"--task": "heading", "--primitive-set": primitive_set, **dict(zip(args[::2], args[1::2]))}
     flat = [x for kv in request.items() for x in kv]
-    code, out, err = primo(capsys, "transfer", "--from", primitive_set, "--out", tmp_path / "run", *flat)
+    code, out, err = primo(capsys, "transfer", "--out", tmp_path / "run", *flat)
     assert code == 1 and message in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "run" / "checkpoint.safetensors").exists()
 
@@ -207,3 +218,24 @@ def test_every_flag_has_help():
     for name in ("transfer", "compare"):
         for action in sub.choices[name]._actions:
             assert action.help, (name, action.option_strings)
+
+
+@needs_shared(SHARED / "paper" / "mcp_supplementary.md")
+def test_the_papers_table2_is_transcribed_from_the_supplement():
+    import re
+    from imitation.learning.comparison import MODEL_ORDER, PAPER_TABLE2, paper_figure
+    text = (SHARED / "paper" / "mcp_supplementary.md").read_text()
+    names = {"Biped": "biped", "Humanoid": "humanoid", "T-Rex": "trex", "Ant": "ant"}
+    found = 0
+    for line in text.splitlines():
+        m = re.match(r"(Heading|Carry|Dribble|Holdout): (Biped|Humanoid|T-Rex|Ant)\t(.*)", line)
+        if not m:
+            continue
+        row = (m.group(1).lower(), names[m.group(2)])
+        cells = re.sub(r"</?b>", "", m.group(3)).split("\t")
+        assert len(cells) == len(MODEL_ORDER), line
+        for model, cell in zip(MODEL_ORDER, cells):
+            expected = None if cell.strip() in ("—", "-") else tuple(float(x) for x in cell.split("±"))
+            assert paper_figure(row, model) == expected, (row, model)
+        found += 1
+    assert found == len(PAPER_TABLE2) == 8

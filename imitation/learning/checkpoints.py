@@ -63,13 +63,21 @@ def load_optimizer(prefix: str, opt: torch.optim.Optimizer, tensors: dict, meta:
 
 def read_checkpoint(path: Path) -> tuple[dict, dict]:
     from safetensors.torch import load_file
-    from safetensors import safe_open
-    tensors = load_file(str(path))
-    with safe_open(str(path), "pt") as f:
-        meta = json.loads(f.metadata()["primo"])
+    meta = read_checkpoint_meta(path)
+    return load_file(str(path)), meta
+
+
+def read_checkpoint_meta(path: Path) -> dict:
+    """A checkpoint's metadata alone (character, task, samples, config, ...), without its tensors."""
+    from safetensors import SafetensorError, safe_open
+    try:
+        with safe_open(str(path), "np") as f:
+            meta = json.loads((f.metadata() or {})["primo"])
+    except (KeyError, json.JSONDecodeError, OSError, SafetensorError) as e:
+        raise ValueError(f"{path}: not a primo checkpoint ({type(e).__name__}: {e})") from None
     if meta.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not a primo checkpoint of format {CHECKPOINT_FORMAT}")
-    return tensors, meta
+    return meta
 
 
 def write_checkpoint(path: Path, tensors: dict, meta: dict) -> None:

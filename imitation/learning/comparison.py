@@ -34,6 +34,10 @@ from .run_folder import GATING_MANIFEST, GATING_WEIGHTS, RunFolder
 from .runlog import read_metrics
 
 EVALUATION_FORMAT = 1
+#: The mode of a run trained on the task itself, without a primitive set (Scratch), and the
+#: "set" that asks a sweep for one: ``scratch:CHARACTER``.
+FROM_SCRATCH = "from scratch"
+SCRATCH = "scratch:"
 
 
 @dataclass(frozen=True)
@@ -88,10 +92,9 @@ def read_run(path: str | Path) -> Run:
     if not folder.path.is_dir():
         raise ValueError(f"{folder.path}: no such run folder")
     if not manifest_path.is_file():
-        unfinished = folder.checkpoint.is_file()
-        raise ValueError(f"{folder.path}: not a finished transfer run (no {folder.gating.name}/{GATING_MANIFEST}"
-                         + ("; it has a checkpoint: finish it with `primo transfer ... --resume`)" if unfinished
-                            else ")"))
+        if folder.checkpoint.is_file():
+            return read_scratch_run(folder)
+        raise ValueError(f"{folder.path}: not a finished transfer run (no {folder.gating.name}/{GATING_MANIFEST})")
     try:
         m = json.loads(manifest_path.read_text())
     except (OSError, json.JSONDecodeError) as e:
@@ -106,6 +109,30 @@ def read_run(path: str | Path) -> Run:
                    budget=int(m["budget"]), seed=int(m["seed"]), samples=int(m["samples"]))
     except (KeyError, TypeError, ValueError) as e:
         raise ValueError(f"{manifest_path}: missing or bad field {e}") from None
+
+
+def read_scratch_run(folder: RunFolder) -> Run:
+    """A run trained on a transfer task itself, without a primitive set (Scratch, E.2:
+    ``pretrain(character, [], config, out, task=TASK)``), from its checkpoint; a ValueError when
+    the checkpoint is an unfinished transfer run's, or a pre-training run's on another task, or
+    short of its budget."""
+    from imitation.envs import tasks
+    from .checkpoints import read_checkpoint_meta
+    meta = read_checkpoint_meta(folder.checkpoint)
+    config = meta.get("config") or {}
+    if "mode" in meta:
+        raise ValueError(f"{folder.path}: an unfinished transfer run (no {folder.gating.name}/{GATING_MANIFEST}; "
+                         f"{meta.get('samples', 0):,} of {config.get('budget', 0):,} steps): finish it with "
+                         "`primo transfer ... --resume`")
+    if meta.get("task") not in tasks.names(transfer=True):
+        raise ValueError(f"{folder.path}: a pre-training run (task {meta.get('task') or 'imitation'}), not a "
+                         "transfer run")
+    if meta["samples"] < config["budget"]:
+        raise ValueError(f"{folder.path}: an unfinished run of {meta['task']} from scratch ({meta['samples']:,} of "
+                         f"{config['budget']:,} steps): finish it with --resume")
+    return Run(path=folder.path, task=meta["task"], character=meta["character"], model=config.get("policy", "mcp"),
+               k=(config.get("policy_options") or {}).get("k"), set_label="", set_sha256="", mode=FROM_SCRATCH,
+               start="default", budget=int(config["budget"]), seed=int(config["seed"]), samples=int(meta["samples"]))
 
 
 def set_label(path: Path, name: str) -> str:
@@ -136,13 +163,39 @@ def check_request(run: Run, request: Request) -> None:
     (another task, seed, budget, mode, start or primitive set)."""
     from .primitive_set import resolve
     from .transfer import weights_sha256
+    scratch = scratch_character(request.primitive_set)
     trained = (run.task, run.seed, run.budget, run.mode, run.start)
-    if trained != (request.task, request.seed, request.budget, request.mode, request.start):
+    wanted = (request.task, request.seed, request.budget, FROM_SCRATCH if scratch else request.mode, request.start)
+    if trained != wanted:
         raise ValueError(f"{run.path}: holds a finished run of {run.task}, seed {run.seed}, budget {run.budget:,}, "
                          f"mode {run.mode}, start {run.start}, not of {request.describe()} (another --out, or "
                          "`primo transfer --resume` with a larger --budget to extend it)")
-    if weights_sha256(resolve(request.primitive_set)) != run.set_sha256:
+    if scratch:
+        if (run.model, run.character) != ("scratch", scratch):
+            raise ValueError(f"{run.path}: a {run.model} run of the {run.character}, not Scratch's of the {scratch}")
+    elif weights_sha256(resolve(request.primitive_set)) != run.set_sha256:
         raise ValueError(f"{run.path}: trained over another primitive set than {request.primitive_set}")
+
+
+def scratch_character(primitive_set: str) -> str | None:
+    """The character of a ``scratch:CHARACTER`` request (Scratch trains on the task itself), else None."""
+    text = str(primitive_set)
+    return text[len(SCRATCH):] if text.startswith(SCRATCH) else None
+
+
+def scratch_config(request: Request, character: str):
+    """Scratch's PPO config for a request: the paper's preset ``scratch_CHARACTER`` (Table 6; or
+    the request's preset where it names a scratch preset), then the overrides, budget and seed."""
+    from .config import load_preset, preset_names
+    name = request.preset if request.preset.startswith("scratch") else f"scratch_{character}"
+    if name not in preset_names():
+        raise ValueError(f"{SCRATCH}{character}: no preset {name!r} for Scratch on the {character}")
+    config = load_preset(name)
+    fields = {f.name for f in dataclasses.fields(config)}
+    for key in request.overrides:
+        if key not in fields or key in ("policy", "policy_options", "budget", "seed"):
+            raise ValueError(f"overrides.{key}: unknown or fixed setting")
+    return dataclasses.replace(config, **request.overrides, budget=request.budget, seed=request.seed).validate()
 
 
 def ensure_run(request: Request, out: str | Path, progress: bool = False) -> tuple[Run, float | None]:
@@ -152,17 +205,38 @@ def ensure_run(request: Request, out: str | Path, progress: bool = False) -> tup
     import time
     from .transfer import train_transfer
     folder = RunFolder(out)
-    if (folder.gating / GATING_MANIFEST).is_file():
-        run = read_run(out)
+    run = finished_run(folder)
+    if run is not None:
         check_request(run, request)
         return run, None
     began = time.perf_counter()
+    character = scratch_character(request.primitive_set)
+    if character is not None:
+        from .pretrain import pretrain
+        result = pretrain(character, [], scratch_config(request, character), out, task=request.task,
+                          resume=folder.checkpoint.is_file(), progress=progress)
+        if result["stopped"]:
+            raise ValueError(f"{out}: training stopped before its budget")
+        return read_run(out), (time.perf_counter() - began) / 60
     result = train_transfer(request.task, request.primitive_set, out, mode=request.mode, budget=request.budget,
                             seed=request.seed, preset=request.preset, overrides=dict(request.overrides),
                             start=request.start, resume=folder.checkpoint.is_file(), progress=progress)
     if result["stopped"]:
         raise ValueError(f"{out}: training stopped before its budget")
     return read_run(out), (time.perf_counter() - began) / 60
+
+
+def finished_run(folder: RunFolder) -> Run | None:
+    """The finished run in the folder (a transfer run's artifact, or a run from scratch at its
+    budget), None when there is none yet."""
+    from .checkpoints import read_checkpoint_meta
+    if (folder.gating / GATING_MANIFEST).is_file():
+        return read_run(folder.path)
+    if folder.checkpoint.is_file():
+        meta = read_checkpoint_meta(folder.checkpoint)
+        if "mode" not in meta and meta.get("samples", 0) >= (meta.get("config") or {}).get("budget", math.inf):
+            return read_run(folder.path)
+    return None
 
 
 def grid(tasks: list[str], sets: list[str], seeds: list[int], budget: int, out: str | Path, *,
@@ -177,10 +251,16 @@ def grid(tasks: list[str], sets: list[str], seeds: list[int], budget: int, out: 
     known = registry.names(transfer=True)
     characters = {}
     for s in sets:
+        scratch = scratch_character(s)
+        if scratch is not None:
+            if scratch not in registry.characters():
+                raise ValueError(f"{s}: unknown character {scratch!r}; known: {', '.join(registry.characters())}")
+            characters[s] = (scratch, "scratch")
+            continue
         folder = resolve(s)
         characters[s] = (read_manifest(folder)["character"], set_label(folder, folder.name))
     labels = [label for _, label in characters.values()]
-    if len(set(labels)) < len(labels):
+    if len(set(zip(labels, [c for c, _ in characters.values()]))) < len(labels):
         raise ValueError(f"sets with one name ({', '.join(labels)}): each set needs its own folder name")
     out, runs = Path(out), []
     for task in tasks:
@@ -190,7 +270,7 @@ def grid(tasks: list[str], sets: list[str], seeds: list[int], budget: int, out: 
             character, label = characters[s]
             if character not in registry.get(task).characters:
                 continue
-            for mode in modes:
+            for mode in (("gating",) if scratch_character(s) else modes):   # Scratch trains whole, once
                 name = label if mode == "gating" else f"{label}_{mode.replace('+', '_')}"
                 for seed in seeds:
                     request = Request(task, s, seed, budget, mode, start, preset, dict(overrides or {}))
@@ -214,8 +294,9 @@ def evaluate_run(run: Run, spec: EvalSpec = EvalSpec(), on_evaluate=None) -> dic
     these gating weights, else evaluated (``transfer.evaluate_gating``; ``on_evaluate(run)``
     called first) and written there."""
     folder = RunFolder(run.path)
+    weights = folder.checkpoint if run.mode == FROM_SCRATCH else folder.gating / GATING_WEIGHTS
     key = {"format_version": EVALUATION_FORMAT, **dataclasses.asdict(spec),
-           "gating_sha256": hashlib.sha256((folder.gating / GATING_WEIGHTS).read_bytes()).hexdigest()}
+           "weights_sha256": hashlib.sha256(weights.read_bytes()).hexdigest()}
     try:
         saved = json.loads(folder.evaluation.read_text())
         if {k: saved.get(k) for k in key} == key:
@@ -226,11 +307,28 @@ def evaluate_run(run: Run, spec: EvalSpec = EvalSpec(), on_evaluate=None) -> dic
         on_evaluate(run)
     from .primitive_set import json_safe
     from .transfer import evaluate_gating
-    report = evaluate_gating(folder.gating, episodes=spec.episodes, num_envs=spec.num_envs, seed=spec.seed,
-                             random_baseline=True)
+    if run.mode == FROM_SCRATCH:
+        report = evaluate_scratch(run, spec)
+    else:
+        report = evaluate_gating(folder.gating, episodes=spec.episodes, num_envs=spec.num_envs, seed=spec.seed,
+                                 random_baseline=True)
     result = json_safe({"policy": figures(report), "random": figures(report["random"])})  # NaN as None
     atomic_write_text(folder.evaluation, json.dumps({**key, **result}, indent=2) + "\n")
     return result
+
+
+def evaluate_scratch(run: Run, spec: EvalSpec) -> dict:
+    """``evaluate_gating``'s report (with ``random``) for a run trained on the task itself: its
+    last checkpoint's policy (``evaluate.load_run``) on the same episodes."""
+    from imitation.envs import tasks
+    from .evaluate import evaluate, load_run, random_actor
+    from .transfer import per_step_in_unit_range
+    act, _ = load_run(run.path)
+    report = per_step_in_unit_range(evaluate(tasks.make(run.task, run.character, spec.num_envs, spec.seed), act,
+                                             spec.episodes))
+    env = tasks.make(run.task, run.character, spec.num_envs, spec.seed)
+    report["random"] = per_step_in_unit_range(evaluate(env, random_actor(env.action_size, spec.seed), spec.episodes))
+    return report
 
 
 def mean_std(values) -> tuple[float, float]:
@@ -266,8 +364,51 @@ class Cell:
         return out
 
 
+#: Table 2's columns in the paper's order (section E's model names, ``config.POLICIES``); other
+#: models follow.
+MODEL_ORDER = ("scratch", "finetune", "hierarchical", "option_critic", "moe", "latent", "mcp")
+#: The paper's Table 2 (supplement, section B): (task, character) -> model -> (mean, std) of the
+#: final policies' normalised return; None where the paper marks the row "-".
+PAPER_TABLE2 = {
+    ("heading", "biped"): (0.927, 0.032, 0.970, 0.002, 0.834, 0.001, 0.952, 0.012, 0.918, 0.002, 0.970, 0.001,
+                           0.976, 0.002),
+    ("heading", "humanoid"): (0.965, 0.010, 0.975, 0.008, 0.681, 0.006, 0.958, 0.001, 0.857, 0.018, 0.969, 0.002,
+                              0.970, 0.003),
+    ("heading", "trex"): (0.840, 0.003, 0.953, 0.004, None, None, 0.830, 0.004, 0.672, 0.011, 0.686, 0.003,
+                          0.932, 0.007),
+    ("carry", "biped"): (0.027, 0.035, 0.324, 0.014, 0.001, 0.002, 0.346, 0.011, 0.013, 0.013, 0.456, 0.031,
+                         0.575, 0.032),
+    ("dribble", "biped"): (0.072, 0.012, 0.651, 0.025, 0.546, 0.024, 0.046, 0.008, 0.073, 0.021, 0.768, 0.012,
+                           0.782, 0.008),
+    ("dribble", "humanoid"): (0.076, 0.024, 0.598, 0.030, 0.198, 0.002, 0.058, 0.007, 0.043, 0.021, 0.751, 0.006,
+                              0.805, 0.006),
+    ("dribble", "trex"): (0.065, 0.032, 0.074, 0.011, None, None, 0.098, 0.013, 0.070, 0.017, 0.115, 0.013,
+                          0.781, 0.021),
+    ("holdout", "ant"): (0.951, 0.093, 0.885, 0.062, None, None, None, None, None, None, 0.745, 0.060,
+                         0.812, 0.030),
+}
+
+
+def paper_figure(row: tuple[str, str], model: str) -> tuple[float, float] | None:
+    """The paper's Table 2 cell (mean, std) for a row and model, None where it has none."""
+    values = PAPER_TABLE2.get(row)
+    if values is None or model not in MODEL_ORDER:
+        return None
+    i = MODEL_ORDER.index(model)
+    mean, std = values[2 * i], values[2 * i + 1]
+    return None if mean is None else (mean, std)
+
+
+def column_order(run: Run) -> tuple:
+    """Where a run's column sits: the paper's model order, then its label."""
+    rank = MODEL_ORDER.index(run.model) if run.model in MODEL_ORDER else len(MODEL_ORDER)
+    return rank, run.model, column_label(run, False)
+
+
 def column_label(run: Run, ambiguous: bool) -> str:
     """The column a run's cell sits in: model (k), set, and mode and start where not the default."""
+    if run.mode == FROM_SCRATCH:
+        return run.model if run.model == "scratch" else f"{run.model} from scratch"
     label = f"{run.model}" + (f" k={run.k}" if run.k else "") + f" ({run.set_label}"
     label += f" {run.set_sha256[:8]})" if ambiguous else ")"
     if run.mode != "gating":
@@ -316,7 +457,7 @@ def compare(paths: list[str | Path], spec: EvalSpec = EvalSpec(), progress=None)
     for group in cells.values():
         labels.setdefault(column_label(group[0], False), set()).add(group[0].set_sha256)
     out = []
-    for key in sorted(cells, key=lambda c: (c[0], c[1], column_label(cells[c][0], False))):
+    for key in sorted(cells, key=lambda c: (c[0], c[1], column_order(cells[c][0]))):
         group = cells[key]
         evaluations = []
         for run in group:
@@ -330,13 +471,15 @@ def table(cells: list[Cell], spec: EvalSpec) -> str:
     """Table 2's layout in Markdown: rows task: character, a column per model (set, mode,
     start), cells mean +- sample std (n seeds) of the evaluated reward per step; the row's
     budget and random actions' figure beside."""
-    columns = list(dict.fromkeys(c.label for c in cells))
+    ordered = sorted({c.label: c.first for c in cells}.items(), key=lambda item: column_order(item[1]))
+    columns = [label for label, _ in ordered]
     rows = list(dict.fromkeys(c.first.row for c in cells))
     lines = ["| task: character | budget | " + " | ".join(columns) + " | random actions |",
              "|---" * (len(columns) + 3) + "|"]
     for row in rows:
         mine = {c.label: c for c in cells if c.first.row == row}
         any_cell = next(iter(mine.values()))
+        best = max(c.summary()["reward_per_step"]["mean"] for c in mine.values())
         entries = []
         for label in columns:
             cell = mine.get(label)
@@ -345,14 +488,25 @@ def table(cells: list[Cell], spec: EvalSpec) -> str:
                 continue
             s = cell.summary()["reward_per_step"]
             spread = f" ± {s['std']:.3f}" if len(cell.runs) > 1 else ""
-            entries.append(f"{s['mean']:.3f}{spread} ({len(cell.runs)} seed{'s' if len(cell.runs) > 1 else ''})")
+            text = f"{s['mean']:.3f}{spread}"
+            text = f"**{text}**" if len(mine) > 1 and s["mean"] == best else text
+            entries.append(f"{text} ({len(cell.runs)} seed{'s' if len(cell.runs) > 1 else ''})")
         random = any_cell.evaluations[0]["random"]["reward_per_step"]
         lines.append(f"| {row[0]}: {row[1]} | {any_cell.first.budget:,} | " + " | ".join(entries)
                      + f" | {random:.3f} |")
     lines.append("")
     lines.append(f"Evaluated reward per step in [0, 1]: mean ± sample std over seeds, each seed's policy played "
                  f"deterministically for {spec.episodes} episodes ({spec.num_envs} environments, seed {spec.seed}); "
-                 "random actions: uniform in [-1, 1], the same episodes.")
+                 "random actions: uniform in [-1, 1], the same episodes; the best of a row in bold.")
+    models = list(dict.fromkeys(run.model for _, run in ordered if run.model in MODEL_ORDER))
+    paper_rows = [row for row in rows if row in PAPER_TABLE2]
+    if models and paper_rows:
+        lines += ["", "The paper's Table 2 for these rows and models (its budgets, not ours; mean ± std):", "",
+                  "| task: character | " + " | ".join(models) + " |", "|---" * (len(models) + 1) + "|"]
+        for row in paper_rows:
+            figures_ = [paper_figure(row, m) for m in models]
+            lines.append(f"| {row[0]}: {row[1]} | " + " | ".join("-" if f is None else f"{f[0]:.3f} ± {f[1]:.3f}"
+                                                                for f in figures_) + " |")
     return "\n".join(lines)
 
 

@@ -33,7 +33,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                                  "holdout (ant)")
     p.add_argument("--primitive-set", "--from", dest="primitive_set", required=True, metavar="SET",
                    help="the pre-trained set: a bundled set's name (humanoid, biped, ant), a set folder, or a "
-                        "`primo pretrain` run folder (its primitives/)")
+                        "`primo pretrain` run folder (its primitives/); or scratch:CHARACTER for Scratch, trained on "
+                        "the task itself (preset scratch_CHARACTER, the paper's Table 6, unless --preset names a "
+                        "scratch preset; no --mode or --start)")
     p.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/NAME (created if missing)")
     p.add_argument("--mode", default="gating", choices=("gating", "gating+primitives"),
                    help="train the gating network over frozen primitives (default), or tune the primitives too "
@@ -84,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a grid's transfer tasks, e.g. heading,dribble")
     p.add_argument("--sets", nargs="+", metavar="SET",
                    help="a grid's primitive sets: bundled names, set folders or `primo pretrain` run folders (the "
-                        "model is each set's)")
+                        "model is each set's), and scratch:CHARACTER for Scratch on the task itself")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], metavar="S",
                    help="a grid's training seeds (default 0 1 2)")
     p.add_argument("--budget", type=parse_samples, help="a grid's environment steps per run, e.g. 1M")
@@ -158,8 +160,13 @@ def run_transfer(args) -> int:
 
     spec = eval_spec(args)
     preset, overrides = preset_and_overrides(args.preset, dict(args.override))
+    character = comparison.scratch_character(args.primitive_set)
+    if character is not None:
+        result = train_scratch(args, character, preset, overrides)
+    else:
+        result = None
     try:
-        result = train_transfer(args.task, resolve_set(args.primitive_set), args.out, mode=args.mode,
+        result = result or train_transfer(args.task, resolve_set(args.primitive_set), args.out, mode=args.mode,
                                 budget=args.budget, seed=args.seed, preset=preset, overrides=overrides,
                                 resume=args.resume, progress=not args.no_progress, backend=args.backend,
                                 device=args.device, start=args.start)
@@ -174,13 +181,40 @@ def run_transfer(args) -> int:
         print(json.dumps(json_safe({"training": result, "evaluation": evaluation, "episodes": spec.episodes,
                                     "num_envs": spec.num_envs, "eval_seed": spec.seed})))
         return 0
-    print(f"trained {result['samples']:,} environment steps of {run.task} ({run.character}, {run.model} set "
-          f"{run.set_label}, mode {run.mode}, start {run.start}, seed {run.seed}) into {args.out}; artifact "
-          f"{result['artifact']}")
+    what = (f"{run.model}, trained on the task itself" if run.mode == comparison.FROM_SCRATCH else
+            f"{run.model} set {run.set_label}, mode {run.mode}, start {run.start}")
+    print(f"trained {result['samples']:,} environment steps of {run.task} ({run.character}, {what}, seed {run.seed}) "
+          f"into {args.out}; artifact {result['artifact']}")
     print(f"evaluated over {spec.episodes} episodes ({spec.num_envs} environments, seed {spec.seed}), "
           "deterministic actions:")
     print_figures(evaluation)
     return 0
+
+
+def train_scratch(args, character: str, preset: str, overrides: dict) -> dict:
+    """``--from scratch:CHARACTER``: Scratch (E.2) trained on the task itself (``pretrain(...,
+    task=TASK)``, preset scratch_CHARACTER unless --preset names a scratch preset)."""
+    from imitation.envs import tasks
+    from imitation.learning import comparison
+    from imitation.learning.pretrain import pretrain
+    if args.task not in tasks.names(transfer=True):
+        raise ValueError(f"--task: unknown transfer task {args.task!r}; known: {', '.join(tasks.names(transfer=True))}")
+    if character not in tasks.get(args.task).characters:
+        raise ValueError(f"--primitive-set: task {args.task!r} is for {', '.join(tasks.get(args.task).characters)}, "
+                         f"not the {character}")
+    for flag, value, default in (("--mode", args.mode, "gating"), ("--start", args.start, "default")):
+        if value != default:
+            raise ValueError(f"{flag}: Scratch trains its whole network on the task from the task's own starts; "
+                             f"leave {flag} out")
+    request = comparison.Request(args.task, args.primitive_set, args.seed, args.budget, preset=preset,
+                                 overrides=overrides)
+    try:
+        config = comparison.scratch_config(request, character)
+    except ValueError as e:
+        raise ValueError(f"--preset/--override: {e}") from None
+    result = pretrain(character, [], config, args.out, resume=args.resume, progress=not args.no_progress,
+                      backend=args.backend, device=args.device, task=args.task)
+    return {**result, "artifact": str(args.out / "checkpoint.safetensors")}
 
 
 def print_figures(evaluation: dict) -> None:
