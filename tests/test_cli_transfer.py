@@ -102,6 +102,8 @@ def test_compare_gives_the_mean_and_sample_std_over_seeds(runs, capsys, tmp_path
     assert list(steps) == [64, 128] and np.allclose(mean, np.mean(curves, axis=0))
     assert np.allclose(std, np.std(curves, axis=0, ddof=1))
 
+    code, _, err = primo(capsys, "compare", runs[0], runs[1], "--episodes", "3", "--eval-envs", "2")
+    assert code == 0 and err.count("evaluating") == 2, err   # another spec: evaluated, kept beside the first
     code, out, err = primo(capsys, "compare", runs[0], runs[1], *EVAL)   # the table, from the cached evaluations
     assert code == 0 and "evaluating" not in err, err
     row = next(line for line in out.splitlines() if line.startswith("| heading: humanoid"))

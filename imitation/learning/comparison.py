@@ -2,11 +2,12 @@
 ``primo compare`` and ``bench/transfer_seeds.py`` use it).
 
 A finished transfer run is a run folder with a gating artifact (``gating/manifest.json``) and
-``metrics.csv`` (``run_folder.RunFolder``). ``read_run`` reads what it trained (task, character,
+``metrics.csv`` (``run_folder.RunFolder``); a run from scratch (Scratch on the task itself,
+``pretrain(..., task=TASK)``) is one whose checkpoint reached its budget. ``read_run`` reads what it trained (task, character,
 the set's model and identity, mode, start, budget, seed); ``evaluate_run`` evaluates it as the
 README does (``EvalSpec``: ``evaluate_gating`` over 32 episodes in 16 environments with seed 1,
 deterministic, next to uniform random actions), cached in the run folder's ``evaluation.json``
-(keyed by the spec and the gating weights' SHA-256); ``compare`` groups runs by what they trained
+(an entry per spec, for the weights of one SHA-256); ``compare`` groups runs by what they trained
 (the cell of a Table-2-style table: rows task: character, columns the model, its set, the mode
 and the start), checks each row trained one budget and no seed twice, and gives each cell's mean
 and sample standard deviation (ddof=1) over seeds of the evaluated reward per step in [0, 1];
@@ -33,7 +34,7 @@ from primo.files import atomic_write_bytes, atomic_write_text
 from .run_folder import GATING_MANIFEST, GATING_WEIGHTS, RunFolder
 from .runlog import read_metrics
 
-EVALUATION_FORMAT = 1
+EVALUATION_FORMAT = 2
 #: The mode of a run trained on the task itself, without a primitive set (Scratch), and the
 #: "set" that asks a sweep for one: ``scratch:CHARACTER``.
 FROM_SCRATCH = "from scratch"
@@ -291,18 +292,23 @@ def figures(report: dict) -> dict:
 def evaluate_run(run: Run, spec: EvalSpec = EvalSpec(), on_evaluate=None) -> dict:
     """``{"policy": figures, "random": figures}`` of the run evaluated as ``spec`` says (see
     ``figures``), from the run folder's ``evaluation.json`` when it holds this spec's evaluation of
-    these gating weights, else evaluated (``transfer.evaluate_gating``; ``on_evaluate(run)``
-    called first) and written there."""
+    these weights (the gating artifact's; a run from scratch's checkpoint), else evaluated
+    (``transfer.evaluate_gating``; ``on_evaluate(run)`` called first) and added there (one entry
+    per spec; other weights' entries dropped)."""
     folder = RunFolder(run.path)
     weights = folder.checkpoint if run.mode == FROM_SCRATCH else folder.gating / GATING_WEIGHTS
-    key = {"format_version": EVALUATION_FORMAT, **dataclasses.asdict(spec),
-           "weights_sha256": hashlib.sha256(weights.read_bytes()).hexdigest()}
+    sha = hashlib.sha256(weights.read_bytes()).hexdigest()
+    wanted = dataclasses.asdict(spec)
+    entries = []
     try:
         saved = json.loads(folder.evaluation.read_text())
-        if {k: saved.get(k) for k in key} == key:
-            return {"policy": saved["policy"], "random": saved["random"]}
+        if saved.get("format_version") == EVALUATION_FORMAT and saved.get("weights_sha256") == sha:
+            entries = [e for e in saved["evaluations"] if isinstance(e, dict)]
     except (OSError, json.JSONDecodeError, KeyError, TypeError, AttributeError):
-        pass  # none yet, or of something else: evaluate
+        pass  # none yet, or unreadable: evaluate
+    for entry in entries:
+        if {k: entry.get(k) for k in wanted} == wanted and "policy" in entry and "random" in entry:
+            return {"policy": entry["policy"], "random": entry["random"]}
     if on_evaluate is not None:
         on_evaluate(run)
     from .primitive_set import json_safe
@@ -313,7 +319,9 @@ def evaluate_run(run: Run, spec: EvalSpec = EvalSpec(), on_evaluate=None) -> dic
         report = evaluate_gating(folder.gating, episodes=spec.episodes, num_envs=spec.num_envs, seed=spec.seed,
                                  random_baseline=True)
     result = json_safe({"policy": figures(report), "random": figures(report["random"])})  # NaN as None
-    atomic_write_text(folder.evaluation, json.dumps({**key, **result}, indent=2) + "\n")
+    entries = [e for e in entries if {k: e.get(k) for k in wanted} != wanted] + [{**wanted, **result}]
+    atomic_write_text(folder.evaluation, json.dumps({"format_version": EVALUATION_FORMAT, "weights_sha256": sha,
+                                                     "evaluations": entries}, indent=2) + "\n")
     return result
 
 

@@ -23,7 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "transfer", help="train a transfer task over a pre-trained primitive set, then evaluate it",
         description="Train a fresh gating network (with mode gating+primitives the primitives too) for a transfer "
-                    "task over a pre-trained primitive set of any model (mcp, moe, latent, finetune), with PPO, for "
+                    "task over a pre-trained primitive set of any model (mcp, moe, latent, finetune; or Scratch on "
+                    "the task itself, --from scratch:CHARACTER), with PPO, for "
                     "--budget environment steps into --out: OUT/metrics.csv, OUT/learning_curve.png, "
                     "OUT/tensorboard/, OUT/checkpoint.safetensors (exact resume) and the artifact OUT/gating/. "
                     "Then evaluate it as the README does (deterministic actions, --episodes episodes in --eval-envs "
@@ -206,6 +207,10 @@ def train_scratch(args, character: str, preset: str, overrides: dict) -> dict:
         if value != default:
             raise ValueError(f"{flag}: Scratch trains its whole network on the task from the task's own starts; "
                              f"leave {flag} out")
+    from imitation.learning.transfer_request import DEFAULT_PRESET
+    if args.preset != DEFAULT_PRESET and not args.preset.startswith("scratch") \
+            and not args.preset.endswith(".toml"):
+        raise ValueError(f"--preset {args.preset}: not a Scratch preset (scratch_CHARACTER, or a .toml file)")
     request = comparison.Request(args.task, args.primitive_set, args.seed, args.budget, preset=preset,
                                  overrides=overrides)
     try:
