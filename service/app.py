@@ -222,7 +222,7 @@ def create_app(settings: Settings, lock: DataDirLock | None = None) -> FastAPI:
                    "overrides": request.overrides.model_dump(exclude_unset=True)}
         try:
             trainer.validate_request(request.task, ps["path"], request.mode, request.budget, payload["preset"],
-                                     payload["overrides"], request.seed)
+                                     payload["overrides"], request.seed, request.start)
         except trainer.FieldError as e:
             raise ApiError(422, "validation_error", f"{e.field}: {e.message}", e.field) from None
         digest = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()

@@ -16,6 +16,7 @@ from imitation.learning.transfer_request import FIXED_FIELDS
 JobStatus = Literal["queued", "running", "cancelling", "succeeded", "failed", "cancelled"]
 TERMINAL: tuple[str, ...] = ("succeeded", "failed", "cancelled")
 Mode = Literal["gating", "gating+primitives"]
+Start = Literal["default", "reference"]
 # Integers a JSON client reads exactly (JavaScript's doubles hold integers up to 2**53 - 1).
 JSON_SAFE_INT = 2 ** 53 - 1
 METADATA_TEXT = 1000
@@ -132,6 +133,9 @@ class JobCreate(BaseModel):
     preset: str | None = Field(None, min_length=1, max_length=200,
                                description="hyperparameter preset name (default: the trainer's, fast_transfer)")
     overrides: Overrides = Field(default_factory=Overrides, description="preset fields to override, e.g. num_envs")
+    start: Start = Field("default", description="where training episodes start: as the task defines, or in "
+                                                "reference states of the set's pre-training corpus (heading, "
+                                                "carry, dribble; the corpus must be on the server)")
     metadata: dict[Annotated[str, Field(max_length=100)], MetadataValue] = Field(
         default_factory=dict, max_length=64, description="caller's labels (at most 64), stored and returned exactly "
                                                          "as given")
@@ -155,6 +159,7 @@ class Job(BaseModel):
     seed: int
     preset: str
     overrides: dict[str, Any]
+    start: Start = "default"
     metadata: dict[str, Any] = Field(description="as submitted (checked then: JSON scalars that come back exactly)")
     attempt: int = Field(description="1 for the first run; each resume after a lost worker or a restart adds 1")
     samples: int = Field(description="environment steps done")

@@ -244,6 +244,7 @@ def run_job(store: JobStore, trainer, job, owner: str, jobs_dir: Path, stop) -> 
                 result = trainer.train_transfer(
                     request["task"], primitive_set["path"], out, mode=request["mode"], budget=request["budget"],
                     seed=request["seed"], preset=request["preset"], overrides=request["overrides"] or None,
+                    start=request.get("start", "default"),  # jobs queued before start existed
                     resume=RunFolder(out).checkpoint.exists(), progress=False, on_iteration=on_iteration)
             break
         except trainer.FieldError as e:

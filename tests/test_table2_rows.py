@@ -82,7 +82,55 @@ def test_reference_start_trains_from_the_sets_corpus_and_is_recorded(tiny_sets, 
     assert result["samples"] >= 64 and manifest["start"] == "reference"
     with pytest.raises(ValueError, match="start is 'reference' in the checkpoint, 'default' now"):
         train_transfer("dribble", tiny_sets["biped"], tmp_path / "run", budget=128, seed=0, overrides=TINY, resume=True)
-    with pytest.raises(FieldError, match="'holdout' has no reference start"):
+    with pytest.raises(FieldError, match="'holdout' starts its episodes as 'default', not 'reference'"):
         train_transfer("holdout", tiny_sets["ant"], tmp_path / "ant", budget=64, overrides=TINY, start="reference")
-    with pytest.raises(FieldError, match='must be "default" or "reference"'):
+    with pytest.raises(FieldError, match="starts its episodes as 'default' or 'reference', not 'crouch'"):
         train_transfer("dribble", tiny_sets["biped"], tmp_path / "x", budget=64, overrides=TINY, start="crouch")
+
+
+def test_the_service_takes_a_reference_start_where_the_corpus_is(tiny_sets, tmp_path):
+    """A job's ``start``: "reference" over a set whose corpus is on the server is queued (and
+    shown); over the Ant's set (no corpus), for holdout (no reference start) or with a corpus
+    file changed since pre-training it is a 422 on ``start``."""
+    import shutil
+
+    from service.app import create_app
+    from service.config import Settings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from fastapi.testclient import TestClient
+    with TestClient(create_app(Settings(data_dir=tmp_path / "data", workers=0, max_queued=16))) as client:
+        ids = {}
+        for character in ("biped", "ant"):
+            r = client.post("/v1/primitive-sets", content=set_archive(tiny_sets[character]),
+                            headers={"Content-Type": "application/gzip"})
+            ids[character] = r.json()["id"]
+        r = client.post("/v1/jobs", json={"task": "dribble", "primitive_set": ids["biped"], "budget": 1000,
+                                          "start": "reference"})
+        assert r.status_code == 201 and r.json()["start"] == "reference", r.text
+        assert client.get(f"/v1/jobs/{r.json()['id']}").json()["start"] == "reference"
+        r = client.post("/v1/jobs", json={"task": "dribble", "primitive_set": ids["biped"], "budget": 1000})
+        assert r.json()["start"] == "default"
+        for body, message in [({"task": "holdout", "primitive_set": ids["ant"]}, "'holdout' starts its episodes as 'default'"),
+                              ({"task": "dribble", "primitive_set": ids["biped"], "start": "crouch"}, None)]:
+            r = client.post("/v1/jobs", json={**body, "budget": 1000, "start": body.get("start", "reference")})
+            assert r.status_code == 422 and r.json()["error"]["field"] == "start", r.text
+            assert message is None or message in r.json()["error"]["message"]
+    # A corpus file changed since the set was trained: refused, naming the clip.
+    import json
+
+    from imitation.learning.transfer import FieldError
+
+    folder = tmp_path / "moved_set"
+    shutil.copytree(tiny_sets["biped"], folder)
+    changed = tmp_path / "walk.json"
+    changed.write_text((REPO / "data_fixtures" / "humanoid" / "walk.json").read_text().replace("0.", "0.5", 1))
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["clips"][0]["file"] = str(changed)
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(FieldError, match="walk.json' is not the one the set was trained on"):
+        validate_request("dribble", folder, "gating", 64, "fast_transfer", TINY, 0, "reference")
+    changed.unlink()
+    with pytest.raises(FieldError, match="walk.json' of the set's corpus is not found"):
+        validate_request("dribble", folder, "gating", 64, "fast_transfer", TINY, 0, "reference")

@@ -30,7 +30,9 @@ class Task:
     """name; characters it is defined for; env: "module:Class" of its batch env; transfer:
     whether it is a transfer task; description: one line for --help and the service's listing;
     gym_id: its Gymnasium id; config: "module:NAME" of its default config where that is not
-    ``env.Config()``; clips: whether it imitates reference clips (then required)."""
+    ``env.Config()``; clips: whether it imitates reference clips (then required); starts: where
+    its training episodes may start ("default": as the task defines; "reference": reference
+    states of the primitive set's corpus, ``TransferConfig.start``)."""
 
     name: str
     characters: tuple[str, ...]
@@ -40,6 +42,7 @@ class Task:
     gym_id: str
     config: str | None = None
     clips: bool = False
+    starts: tuple[str, ...] = ("default",)
 
     def env_class(self) -> type:
         return load(self.env)
@@ -116,10 +119,12 @@ register_task(Task("direction", ("ant",), "imitation.envs.direction_env:Directio
 register_task(Task("holdout", ("ant",), "imitation.envs.direction_env:DirectionEnv", transfer=True,
                    gym_id="primo/Holdout-v0", config="imitation.envs.direction_env:HOLDOUT",
                    description="the Ant runs in a held-out direction, from [3 pi / 2, 2 pi]"))
+# The transfer tasks of characters with motion data may start in its reference states.
+CORPUS_STARTS = ("default", "reference")
 register_task(Task("heading", ("humanoid", "biped", "trex"), "imitation.envs.heading_env:HeadingEnv", transfer=True,
-                   gym_id="primo/Heading-v0",
+                   gym_id="primo/Heading-v0", starts=CORPUS_STARTS,
                    description="run at 1 m/s in a target heading that turns by up to 0.15 rad a step"))
 register_task(Task("carry", ("humanoid", "biped"), "imitation.envs.carry_env:CarryEnv", transfer=True,
-                   gym_id="primo/Carry-v0", description="carry a 5 kg box from a source table to a target table"))
+                   gym_id="primo/Carry-v0", starts=CORPUS_STARTS, description="carry a 5 kg box from a source table to a target table"))
 register_task(Task("dribble", ("humanoid", "biped", "trex"), "imitation.envs.dribble_env:DribbleEnv", transfer=True,
-                   gym_id="primo/Dribble-v0", description="dribble a soccer ball to a target on the ground"))
+                   gym_id="primo/Dribble-v0", starts=CORPUS_STARTS, description="dribble a soccer ball to a target on the ground"))

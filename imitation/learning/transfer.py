@@ -53,12 +53,12 @@ def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *,
     "reference" (reference states of the set's pre-training corpus, ``TransferConfig.start``);
     evaluation always starts as the task defines. Returns samples, reward, episode_length,
     stopped, and the paths (artifact None if stopped)."""
-    manifest = validate_request(task, primitive_set, mode, budget, preset, overrides, seed)
+    manifest = validate_request(task, primitive_set, mode, budget, preset, overrides, seed, start)
     folder = Path(manifest["path"])
     cfg = transfer_config(preset, overrides, budget, seed, manifest)
     run_folder = RunFolder(out_dir)
     checkpoint = run_folder.checkpoint
-    env_config = start_config(task, start, folder, manifest)
+    env_config = start_config(task, start, manifest["corpus"])
     meta = {"character": manifest["character"], "task": task, "mode": mode,
             "primitive_set": str(folder), "primitive_set_sha256": weights_sha256(folder), "start": start}
     if resume and checkpoint.exists():
@@ -97,25 +97,13 @@ def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *,
             "learning_curve": str(run_folder.learning_curve), "artifact": str(artifact) if artifact else None}
 
 
-def start_config(task: str, start: str, folder: Path, manifest: dict):
-    """The task's config for training episodes that start as ``start`` says (None: the task's
-    default config, the "default" start); "reference" takes the set's corpus
-    (``primitive_set.corpus_clips``). An unknown start, a task without start states of its
-    own or a set without a corpus is a FieldError on ``start``."""
+def start_config(task: str, start: str, corpus: list[str]):
+    """The task's config for training episodes that start as ``start`` says: None (the task's
+    default config) for "default"; for "reference", its reference states of ``corpus`` (the
+    set's clips, found and checked by ``validate_request``)."""
     if start == "default":
         return None
-    if start != "reference":
-        raise FieldError("start", f'must be "default" or "reference", not {start!r}')
-    default = tasks.get(task).default_config()
-    if not hasattr(default, "start"):
-        raise FieldError("start", f"task {task!r} has no reference start (its episodes start as the task defines)")
-    try:
-        clips = psets.corpus_clips(manifest)
-    except ValueError as e:
-        raise FieldError("start", f"the set {folder.name!r}: {e}") from None
-    if not clips:
-        raise FieldError("start", f"the set {folder.name!r} was pre-trained on no clips: there are no reference states")
-    return dataclasses.replace(default, start="reference", clips=tuple(str(c) for c in clips))
+    return dataclasses.replace(tasks.get(task).default_config(), start=start, clips=tuple(corpus))
 
 
 def task_figures(row: dict) -> dict:

@@ -73,10 +73,13 @@ def _as_type_of(default, value):
 
 
 def validate_request(task: str, primitive_set: str | Path, mode: str = "gating", budget: int = 1,
-                     preset: str = DEFAULT_PRESET, overrides: dict | None = None, seed: int = 0) -> dict:
-    """Check a transfer request; returns the primitive set's manifest (with ``path`` added).
-    Raises FieldError for an unknown task or mode, a budget below 1, a primitive set that does
-    not exist or was made for a character the task does not have, an unknown preset or override."""
+                     preset: str = DEFAULT_PRESET, overrides: dict | None = None, seed: int = 0,
+                     start: str = "default") -> dict:
+    """Check a transfer request; returns the primitive set's manifest (with ``path`` added, and
+    ``corpus``: the clip files of a reference start, else []). Raises FieldError for an unknown
+    task or mode, a budget below 1, a primitive set that does not exist or was made for a
+    character the task does not have, an unknown preset or override, a start the task does not
+    have or a reference start over a set whose corpus is not here (missing or changed files)."""
     transfer_tasks = tasks.names(transfer=True)
     if task not in transfer_tasks:
         raise FieldError("task", f"unknown transfer task {task!r}; known: {', '.join(transfer_tasks)}")
@@ -98,4 +101,16 @@ def validate_request(task: str, primitive_set: str | Path, mode: str = "gating",
     if psets.model_of(manifest)[0] == "finetune" and mode != "gating+primitives":
         raise FieldError("mode", "a finetune set is trained whole on the transfer task: mode must be gating+primitives")
     transfer_config(preset, overrides, budget, seed, manifest)
-    return {**manifest, "path": str(folder)}
+    starts = tasks.get(task).starts
+    if start not in starts:
+        raise FieldError("start", f"task {task!r} starts its episodes as {' or '.join(map(repr, starts))}, "
+                                  f"not {start!r}")
+    corpus = []
+    if start == "reference":
+        try:
+            corpus = [str(c) for c in psets.corpus_clips(manifest)]
+        except ValueError as e:
+            raise FieldError("start", f"the set {folder.name!r}: {e}") from None
+        if not corpus:
+            raise FieldError("start", f"the set {folder.name!r} was pre-trained on no clips: no reference states")
+    return {**manifest, "path": str(folder), "corpus": corpus}
