@@ -14,7 +14,7 @@ and sample standard deviation (ddof=1) over seeds of the evaluated reward per st
 ``plot_curves`` draws the cells' learning curves (mean over seeds with a +-1 sample std band,
 x = environment steps), as the paper's Figure 9.
 
-Imports neither torch nor MuJoCo until a run is evaluated.
+Imports neither torch nor MuJoCo itself (the functions that need them import them).
 """
 from __future__ import annotations
 
@@ -59,7 +59,8 @@ class EvalSpec:
 
 @dataclass(frozen=True)
 class Run:
-    """A finished transfer run: its folder and what its gating manifest says it trained."""
+    """A finished run of a transfer task: its folder and what it trained (from its gating
+    manifest; a run from scratch's from its checkpoint, with ``mode`` FROM_SCRATCH and no set)."""
 
     path: Path
     task: str
@@ -86,8 +87,8 @@ class Run:
 
 
 def read_run(path: str | Path) -> Run:
-    """The finished transfer run in ``path``; a ValueError naming the folder when it is missing,
-    not a transfer run, or not finished (no gating artifact yet)."""
+    """The finished run of a transfer task in ``path`` (a transfer run, or a run from scratch);
+    a ValueError naming the folder when it is missing, holds no such run, or is not finished."""
     folder = RunFolder(path)
     manifest_path = folder.gating / GATING_MANIFEST
     if not folder.path.is_dir():

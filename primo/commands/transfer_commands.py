@@ -165,14 +165,13 @@ def run_transfer(args) -> int:
     if character is not None:
         result = train_scratch(args, character, preset, overrides)
     else:
-        result = None
-    try:
-        result = result or train_transfer(args.task, resolve_set(args.primitive_set), args.out, mode=args.mode,
-                                budget=args.budget, seed=args.seed, preset=preset, overrides=overrides,
-                                resume=args.resume, progress=not args.no_progress, backend=args.backend,
-                                device=args.device, start=args.start)
-    except FieldError as e:
-        raise field_error(e) from None
+        try:
+            result = train_transfer(args.task, resolve_set(args.primitive_set), args.out, mode=args.mode,
+                                    budget=args.budget, seed=args.seed, preset=preset, overrides=overrides,
+                                    resume=args.resume, progress=not args.no_progress, backend=args.backend,
+                                    device=args.device, start=args.start)
+        except FieldError as e:
+            raise field_error(e) from None
     if result["stopped"]:  # only an on_iteration callback stops a run; none here, but say so if it happens
         raise ValueError(f"{args.out}: training stopped before its budget; continue it with --resume")
     run = comparison.read_run(args.out)
@@ -198,6 +197,7 @@ def train_scratch(args, character: str, preset: str, overrides: dict) -> dict:
     from imitation.envs import tasks
     from imitation.learning import comparison
     from imitation.learning.pretrain import pretrain
+    from imitation.learning.transfer_request import DEFAULT_PRESET
     if args.task not in tasks.names(transfer=True):
         raise ValueError(f"--task: unknown transfer task {args.task!r}; known: {', '.join(tasks.names(transfer=True))}")
     if character not in tasks.get(args.task).characters:
@@ -207,7 +207,6 @@ def train_scratch(args, character: str, preset: str, overrides: dict) -> dict:
         if value != default:
             raise ValueError(f"{flag}: Scratch trains its whole network on the task from the task's own starts; "
                              f"leave {flag} out")
-    from imitation.learning.transfer_request import DEFAULT_PRESET
     if args.preset != DEFAULT_PRESET and not args.preset.startswith("scratch") \
             and not args.preset.endswith(".toml"):
         raise ValueError(f"--preset {args.preset}: not a Scratch preset (scratch_CHARACTER, or a .toml file)")
