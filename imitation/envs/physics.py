@@ -146,8 +146,9 @@ def compile_character(character: str, num_envs: int, physics_hz: float, control_
 
 class BatchPhysics:
     """What follows from a backend's live arrays, the same on every backend: ``dt``, body
-    velocities, ground contact. A backend sets ``model``, ``num_envs``, ``control_hz`` and the
-    live arrays, then calls ``_init_derived``."""
+    velocities, ground contact, snapshots. A backend sets ``model``, ``num_envs``, ``control_hz``
+    and the live arrays (``data(name)`` among them), then calls ``_init_derived``; it keeps its
+    own clock (``_clock_now``, ``_set_clock``) where it has one beyond ``time``."""
 
     model: object
     num_envs: int
@@ -162,6 +163,39 @@ class BatchPhysics:
         self._root_of_body = model.body_rootid.copy()
         ground = [i for i in range(model.nsensor) if model.sensor(i).name.startswith("ground_")]
         self._ground_adr = model.sensor_adr[np.array(ground, dtype=np.int64)]
+        # State beyond qpos and qvel that a task's scene may hold (tables, attachments): only where
+        # the model has it, so that a character alone snapshots as before.
+        self._scene_state = ((("mocap_pos", "mocap_quat") if model.nmocap else ())
+                             + (("eq_active",) if model.neq else ()))
+
+    def _clock_now(self) -> np.ndarray:
+        """(N,) the backend's clock, s: MuJoCo's ``time`` unless the backend keeps its own."""
+        return np.array(self.time)
+
+    def _set_clock(self, clock: np.ndarray) -> None:
+        """Restore the backend's own clock (none here)."""
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Everything the next step depends on (qpos, qvel, the solver's warm start, clocks, and
+        where the model has them the mocap bodies' poses and which equalities are active; a task
+        that sets ``eq_data`` snapshots its ``model_field`` itself). The same arrays on every
+        backend, so a snapshot of one restores on another."""
+        out = {"qpos": np.array(self.qpos), "qvel": np.array(self.qvel), "qacc_warmstart": np.array(self.qacc_warmstart),
+               "time": np.array(self.time), "clock": self._clock_now()}
+        out.update({k: np.array(self.data(k)) for k in self._scene_state})
+        return out
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        """Return to a ``snapshot``: the next step continues exactly as it would have."""
+        if arrays["qpos"].shape != self.qpos.shape:
+            raise ValueError(f"the snapshot holds {arrays['qpos'].shape[0]} simulations of nq "
+                             f"{arrays['qpos'].shape[1]}, this batch {self.num_envs} of nq {self.model.nq}")
+        for k in self._scene_state:  # before set_state: its kinematics depend on them
+            self.data(k)[:] = arrays[k]
+        self.set_state(np.arange(self.num_envs), arrays["qpos"], arrays["qvel"])
+        self.qacc_warmstart[:] = arrays["qacc_warmstart"]
+        self.time[:] = arrays["time"]
+        self._set_clock(arrays["clock"])
 
     @property
     def dt(self) -> float:

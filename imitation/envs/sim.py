@@ -46,10 +46,6 @@ class Simulation(BatchPhysics):
         self.qacc_warmstart = b.bind("qacc_warmstart")
         self._clock = np.array(self.time)
         self._init_derived()
-        # State beyond qpos and qvel that a task's scene may hold (tables, attachments): only where
-        # the model has it, so that a character alone snapshots as before.
-        self._scene_state = ((("mocap_pos", "mocap_quat") if model.nmocap else ())
-                             + (("eq_active",) if model.neq else ()))
 
     def _run(self, call) -> StepErrors:
         try:
@@ -91,25 +87,11 @@ class Simulation(BatchPhysics):
             return StepErrors.none()
         return self._run(lambda: self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_VEL))
 
-    def snapshot(self) -> dict[str, np.ndarray]:
-        """Everything the next step depends on (qpos, qvel, the solver's warm start, clocks, and
-        where the model has them the mocap bodies' poses and which equalities are active)."""
-        out = {"qpos": np.array(self.qpos), "qvel": np.array(self.qvel), "qacc_warmstart": np.array(self.qacc_warmstart),
-               "time": np.array(self.time), "clock": self._clock.copy()}
-        out.update({k: np.array(self.batch.bind(k)) for k in self._scene_state})
-        return out
+    def _clock_now(self) -> np.ndarray:
+        return self._clock.copy()
 
-    def restore(self, arrays: dict[str, np.ndarray]) -> None:
-        """Return to a ``snapshot``: the next step continues exactly as it would have."""
-        if arrays["qpos"].shape != self.qpos.shape:
-            raise ValueError(f"the snapshot holds {arrays['qpos'].shape[0]} simulations of nq "
-                             f"{arrays['qpos'].shape[1]}, this batch {self.num_envs} of nq {self.model.nq}")
-        for k in self._scene_state:  # before set_state: its kinematics depend on them
-            self.batch.bind(k)[:] = arrays[k]
-        self.set_state(np.arange(self.num_envs), arrays["qpos"], arrays["qvel"])
-        self.qacc_warmstart[:] = arrays["qacc_warmstart"]
-        self.time[:] = arrays["time"]
-        self._clock[:] = arrays["clock"]
+    def _set_clock(self, clock: np.ndarray) -> None:
+        self._clock[:] = clock
 
     def data(self, name: str) -> np.ndarray:
         """The live (N, ...) array of ``mjData`` field ``name`` of every simulation."""

@@ -96,8 +96,6 @@ class WarpSimulation(BatchPhysics):
         self.time, self.qacc_warmstart = self.data("time"), self.data("qacc_warmstart")
         self._overflow = self._d.overflow
         self._init_derived()
-        self._scene_state = ((("mocap_pos", "mocap_quat") if model.nmocap else ())
-                             + (("eq_active",) if model.neq else ()))
         self._graph, self._warm = None, False
         self._stale = True  # step1 (stages at the current state) has not run since the state changed
 
@@ -224,25 +222,3 @@ class WarpSimulation(BatchPhysics):
         self._stale = False
         self._pull()
         return self._failed(ids)
-
-    def snapshot(self) -> dict[str, np.ndarray]:
-        """Everything the next step depends on (qpos, qvel, the solver's warm start, clocks, and
-        where the model has them the mocap poses and active equalities; a task that sets
-        ``eq_data`` snapshots its ``model_field`` itself, as on the native backend)."""
-        # "clock" as the native backend keeps it (there it tells MuJoCo's silent resets), so that a
-        # snapshot of either backend restores on the other
-        out = {"qpos": np.array(self.qpos), "qvel": np.array(self.qvel), "qacc_warmstart": np.array(self.qacc_warmstart),
-               "time": np.array(self.time), "clock": np.array(self.time)}
-        out.update({k: np.array(self.data(k)) for k in self._scene_state})
-        return out
-
-    def restore(self, arrays: dict[str, np.ndarray]) -> None:
-        """Return to a ``snapshot``: the next step continues exactly as it would have."""
-        if arrays["qpos"].shape != self.qpos.shape:
-            raise ValueError(f"the snapshot holds {arrays['qpos'].shape[0]} simulations of nq "
-                             f"{arrays['qpos'].shape[1]}, this batch {self.num_envs} of nq {self.model.nq}")
-        for k in self._scene_state:  # before set_state: its kinematics depend on them
-            self.data(k)[:] = arrays[k]
-        self.set_state(np.arange(self.num_envs), arrays["qpos"], arrays["qvel"])
-        self.qacc_warmstart[:] = arrays["qacc_warmstart"]
-        self.time[:] = arrays["time"]
