@@ -12,7 +12,7 @@ from imitation.envs.imitation_env import ImitationEnv
 from imitation.learning.primitive_set import bundled_sets, load_primitives, resolve
 from motion.formats import content_sha256
 
-SIZES = {"humanoid": (196, 28), "biped": (105, 17)}
+SIZES = {"humanoid": (196, 28), "biped": (105, 17), "trex": (261, 49)}
 
 
 @pytest.mark.parametrize("name", sorted(SIZES))
@@ -26,7 +26,7 @@ def test_bundled_set_loads_and_names_its_corpus(name):
         assert content_sha256(REPO / clip["file"]) == clip["content_sha256"], clip["file"]
 
 
-@pytest.mark.parametrize("name", ["humanoid", "biped", "ant"])
+@pytest.mark.parametrize("name", ["humanoid", "biped", "trex", "ant"])
 def test_bundled_set_was_trained_under_the_locked_mujoco_and_torch(name):
     """The lock installs the MuJoCo and torch a shipped set was trained under (a newer MuJoCo
     changed the heading task's figures)."""
@@ -36,7 +36,7 @@ def test_bundled_set_was_trained_under_the_locked_mujoco_and_torch(name):
     assert manifest["versions"]["torch"].split("+")[0] == lock["torch"]
 
 
-@pytest.mark.parametrize("name", sorted(SIZES))
+@pytest.mark.parametrize("name", ["biped", "humanoid"])
 def test_bundled_set_tracks_12_s_clips_without_a_fall(name):
     """12 s clips of the corpus's planner: longer than any clip the sets were trained on."""
     corpus = "humanoid_long"
@@ -45,6 +45,20 @@ def test_bundled_set_tracks_12_s_clips_without_a_fall(name):
     env = ImitationEnv(manifest["character"], clips, num_envs=len(clips), seed=0)
     for clip in track_clips(env, act):
         assert not clip["fell"] and clip["seconds"] == pytest.approx(clip["clip_seconds"]), clip
+
+
+def test_bundled_trex_set_tracks_every_clip_of_its_corpus_to_the_end():
+    """The T-Rex's 11 s of keyframes (a walk, two turns each way), each played from its first
+    frame under the set's pre-training gating network: no fall, every clip to its end, and a
+    tracking reward far above random actions'."""
+    act, manifest = load_primitive_set("trex")
+    clips = sorted((REPO / "data_fixtures" / "trex").glob("*.json"))
+    env = ImitationEnv("trex", clips, num_envs=len(clips), seed=0)
+    for clip in track_clips(env, act):
+        assert not clip["fell"] and clip["seconds"] == pytest.approx(clip["clip_seconds"]), clip
+    policy = evaluate(ImitationEnv("trex", clips, num_envs=8, seed=1), act, episodes=16)
+    random = evaluate(ImitationEnv("trex", clips, num_envs=8, seed=1), random_actor(49, seed=0), episodes=16)
+    assert policy["fall_rate"] == 0 and policy["mean_reward_per_step"] > 0.8 > 0.2 > random["mean_reward_per_step"]
 
 
 def test_bundled_ant_set_follows_the_pretraining_directions():
