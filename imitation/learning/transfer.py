@@ -157,7 +157,7 @@ def load_gating(artifact: str | Path, primitive_set: str | Path | None = None):
     gating = load_file(str(folder / GATING_WEIGHTS))
     if manifest["files"].get("primitives"):
         tuned = load_file(str(folder / GATING_PRIMITIVES))
-        name, options = manifest.get("policy", "mcp"), manifest.get("policy_options") or {"k": manifest["k"]}
+        name, options = psets.model_of(manifest)
         policy, state_norm = psets.model_policy(name, options, manifest, manifest["goal_size"], tuned, gating,
                                                 where=str(folder))
     else:
