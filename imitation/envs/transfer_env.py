@@ -1,5 +1,6 @@
-"""What the humanoid transfer tasks (heading, carry, dribble) share: a character standing in the
-task's scene on N batched simulations, driven as on the imitation task.
+"""What the transfer tasks of the characters with motion data (heading, carry, dribble; humanoid,
+biped, T-Rex) share: a character standing in the task's scene on N batched simulations, driven as
+on the imitation task.
 
 The frozen primitives were pre-trained on ``ImitationEnv``, so everything they see and do is
 that task's: ``state`` (N, 1 + 13 B) is ``state_features`` of the character's B bodies alone
