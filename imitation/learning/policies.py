@@ -62,7 +62,7 @@ class ActionDistribution:
         return (0.5 * torch.log(2 * torch.pi * torch.e * self.std ** 2)).sum(-1)
 
     def sample(self, generator: torch.Generator | None = None) -> torch.Tensor:
-        noise = torch.randn(self.mean.shape, generator=generator, dtype=self.mean.dtype)
+        noise = torch.randn(self.mean.shape, generator=generator, dtype=self.mean.dtype, device=self.mean.device)
         return self.mean + self.std * noise
 
 
@@ -168,7 +168,7 @@ class MixtureDistribution:
         """The deterministic action (B, A): the mean of the most probable primitive (MOE activates
         one primitive at a time; the mixture's mean would average incompatible actions)."""
         best = self.log_weights.argmax(dim=-1)
-        return self.means[torch.arange(len(best)), best]
+        return self.means[torch.arange(len(best), device=best.device), best]
 
     def log_prob(self, action: torch.Tensor) -> torch.Tensor:
         """(B,) log sum_i w_i N(action; mu_i, sigma_i)."""
@@ -186,8 +186,9 @@ class MixtureDistribution:
     def sample(self, generator: torch.Generator | None = None) -> torch.Tensor:
         """A primitive per row drawn by its weight, then an action from its Gaussian."""
         which = torch.multinomial(self.log_weights.exp(), 1, generator=generator).squeeze(-1)
-        rows = torch.arange(len(which))
-        noise = torch.randn(self.means[:, 0].shape, generator=generator, dtype=self.means.dtype)
+        rows = torch.arange(len(which), device=which.device)
+        noise = torch.randn(self.means[:, 0].shape, generator=generator, dtype=self.means.dtype,
+                            device=self.means.device)
         return self.means[rows, which] + self.stds[rows, which] * noise
 
 
