@@ -221,6 +221,9 @@ class PrimitiveSetSummary(BaseModel):
     goal_size: int | None
     action_size: int
     bundled: bool = Field(description="shipped with primo (true) or uploaded (false)")
+    licence: str | None = Field(None, description="the terms the set's weights are under, as its manifest "
+                                                  "states them (they inherit those of the motion they were "
+                                                  "trained on); null: none stated")
     created_at: datetime
 
 

@@ -63,7 +63,7 @@ def primitive_set_summary(row) -> PrimitiveSetSummary:
     return PrimitiveSetSummary(id=row["id"], character=m["character"], model=m.get("policy") or "mcp", k=m.get("k"),
                                state_size=m["state_size"],
                                goal_size=m.get("goal_size"), action_size=m["action_size"], bundled=bool(row["bundled"]),
-                               created_at=timestamp(row["created_at"]))
+                               licence=m.get("licence"), created_at=timestamp(row["created_at"]))
 
 
 def primitive_set_view(row) -> PrimitiveSet:

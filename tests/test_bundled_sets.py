@@ -26,6 +26,16 @@ def test_bundled_set_loads_and_names_its_corpus(name):
         assert content_sha256(REPO / clip["file"]) == clip["content_sha256"], clip["file"]
 
 
+@pytest.mark.parametrize("name", sorted(bundled_sets()))
+def test_every_bundled_set_states_the_terms_of_its_weights(name):
+    """Weights inherit the terms of the motion they learnt from: a set trained on the Bandai Namco
+    clips is non-commercial, and says so; one trained on our own motion is under primo's MIT."""
+    _, manifest = load_primitives(name)
+    files = " ".join(c["file"] for c in manifest.get("clips") or [])
+    assert manifest["licence"].strip()
+    assert ("CC BY-NC 4.0" in manifest["licence"]) == ("bandai" in files), manifest["licence"]
+
+
 @pytest.mark.parametrize("name", ["humanoid", "biped", "trex", "ant"])
 def test_bundled_set_was_trained_under_the_locked_mujoco_and_torch(name):
     """The lock installs the MuJoCo and torch a shipped set was trained under (a newer MuJoCo
@@ -56,6 +66,7 @@ def test_bundled_trex_set_tracks_every_clip_of_its_corpus_to_the_end():
     env = ImitationEnv("trex", clips, num_envs=len(clips), seed=0)
     for clip in track_clips(env, act):
         assert not clip["fell"] and clip["seconds"] == pytest.approx(clip["clip_seconds"]), clip
+        assert clip["reward"] > 0.7, clip  # random actions: about 0.1 (below)
     policy = evaluate(ImitationEnv("trex", clips, num_envs=8, seed=1), act, episodes=16)
     random = evaluate(ImitationEnv("trex", clips, num_envs=8, seed=1), random_actor(49, seed=0), episodes=16)
     assert policy["fall_rate"] == 0 and policy["mean_reward_per_step"] > 0.8 > 0.2 > random["mean_reward_per_step"]

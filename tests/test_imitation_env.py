@@ -205,6 +205,7 @@ def test_track_clips_reports_each_clip_from_its_start():
     assert [r["clip"] for r in report] == env.ref.names
     for r in report:  # flailing at random falls well before the end of a 4 s clip
         assert r["fell"] and 0 < r["seconds"] < r["clip_seconds"] == pytest.approx(118 / 30)
+        assert 0 < r["reward"] < 0.5  # the mean imitation reward per step while it lasted
     with pytest.raises(ValueError, match="one environment per clip"):
         track_clips(ImitationEnv("humanoid", clips, num_envs=3, seed=0), random_actor(28, 0))
 

@@ -181,9 +181,12 @@ def test_cli_pretrain_tiny_budget_and_bad_preset(tmp_path):
     preset.write_text('policy = "mcp"\nsteps_per_env = 16\nminibatch = 32\n[policy_options]\nk = 4\n')
     out = tmp_path / "run"
     r = primo("pretrain", "--clips", CLIPS[0].parent, "--preset", preset, "--budget", "64", "--num-envs", "4",
-              "--out", out, "--no-progress")
+              "--out", out, "--no-progress", "--licence", "CC BY-NC 4.0 (a test's terms)")
     assert r.returncode == 0, r.stderr
     assert "trained 64 samples" in r.stdout and (out / "primitives" / "primitives.safetensors").exists()
+    assert json.loads((out / "primitives" / "manifest.json").read_text())["licence"] == "CC BY-NC 4.0 (a test's terms)"
+    r = primo("pretrain", "--clips", CLIPS[0], "--licence", " ", "--out", tmp_path / "no_terms")
+    assert r.returncode == 1 and "--licence" in r.stderr and not (tmp_path / "no_terms").exists()
     bad = tmp_path / "bad.toml"
     bad.write_text("epochz = 3\n")
     r = primo("pretrain", "--clips", CLIPS[0], "--preset", bad, "--out", tmp_path / "bad_run")

@@ -172,6 +172,16 @@ def test_an_upload_is_checked_against_its_manifest_and_stored_by_content(service
     assert r.status_code == 422 and r.json()["error"]["field"] == "manifest.character"
     assert not (data / "escape").exists() and not list(data.parent.glob("escape*"))
 
+    for licence, status in ((5, 422), ("CC BY-NC 4.0 (a test's terms)", 201)):  # what its weights are under
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w") as z:
+            z.writestr("manifest.json", json.dumps(dict(manifest, licence=licence)))
+            z.write(humanoid_set / "primitives.safetensors", "primitives.safetensors")
+        r = client.post("/v1/primitive-sets", content=buf.getvalue(), headers={"Content-Type": "application/zip"})
+        assert r.status_code == status and (status == 201 or "'licence'" in r.json()["error"]["message"]), r.text
+    listed = {s["id"]: s for s in client.get("/v1/primitive-sets").json()["items"]}
+    assert listed[r.json()["id"]]["licence"] == "CC BY-NC 4.0 (a test's terms)" and listed[set_id]["licence"] is None
+
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as z:
         z.writestr("../manifest.json", "{}")

@@ -122,18 +122,21 @@ def track_clips(env, actor: Actor) -> list[dict]:
     (environment i plays clip i; the env needs num_envs == number of clips). Returns per clip:
     clip (its source), seconds tracked, clip_seconds (the playable length of one pass), loop
     (a cyclic clip, played on until the time limit), and fell (whether the episode ended by a
-    fall rather than at the clip's end or the time limit)."""
+    fall rather than at the clip's end or the time limit), and reward: the mean imitation reward
+    per control step over the steps tracked (in [0, 1])."""
     n = env.ref.num_clips
     if env.num_envs != n:
         raise ValueError(f"track_clips needs one environment per clip ({n}), the env has {env.num_envs}")
     state, goal = env.reset_to(np.arange(n), np.zeros(n, dtype=np.int64))
     steps, fell, running = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), np.ones(n, dtype=bool)
+    total = np.zeros(n)
     while running.any():
-        state, goal, _, terminated, truncated, _ = env.step(actor(state, goal))
+        state, goal, reward, terminated, truncated, _ = env.step(actor(state, goal))
         steps += running
+        total += np.where(running, reward, 0.0)
         fell |= running & terminated
         running &= ~(terminated | truncated)
     hz = env.sim.control_hz
     return [{"clip": str(env.ref.names[i]), "seconds": float(steps[i] / hz),
              "clip_seconds": float((env.ref.length[i] - 3) / hz), "loop": bool(env.ref.loop[i]),
-             "fell": bool(fell[i])} for i in range(n)]
+             "fell": bool(fell[i]), "reward": float(total[i] / max(steps[i], 1))} for i in range(n)]

@@ -28,7 +28,8 @@ def file_hashes(clips: list) -> list[dict]:
 
 def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path, resume: bool = False,
              progress: bool = True, env_config=None, on_iteration: Callable[[dict], bool | None] | None = None,
-             backend: str = "native", device: str = "cpu", task: str | None = None) -> dict:
+             backend: str = "native", device: str = "cpu", task: str | None = None,
+             licence: str | None = None) -> dict:
     """Pre-train ``config.policy`` on ``character`` for ``config.budget`` samples on the
     character's pre-training task (``tasks.pretraining_task``: imitation of ``clips``; the
     direction task for the Ant, without clips), ``env_config`` that task's config (None: its
@@ -37,7 +38,8 @@ def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path
     Writes into the run folder ``out_dir`` (``RunFolder``: checkpoint, metrics,
     learning curve, tensorboard/) and, for a model that pre-trains a primitive set
     (``primitive_set.MODELS``: mcp, moe, latent, finetune), the set ``primitives/`` with the rest
-    of the pre-trained policy beside it. ``backend``/``device``: the env's physics
+    of the pre-trained policy beside it; ``licence``: the terms its weights are under, for its
+    manifest (weights inherit the terms of the motion they learnt from). ``backend``/``device``: the env's physics
     (``physics.BACKENDS``; the learner stays on the CPU). Returns the final metrics row plus paths."""
     cfg = config.validate()
     run_folder = RunFolder(out_dir)
@@ -55,7 +57,7 @@ def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path
     info = {"character": character, "task": task, "policy": cfg.policy, "policy_options": cfg.policy_options,
             "state_size": env.state_size, "goal_size": env.goal_size, "action_size": env.action_size,
             "clips": file_hashes([c for c in clips if isinstance(c, (str, Path))]),
-            "budget": cfg.budget, "samples": run["samples"], "final_metrics": final}
+            "budget": cfg.budget, "samples": run["samples"], "final_metrics": final, "licence": licence}
     exported = None
     if cfg.policy in MODELS and not run["stopped"]:
         exported = export_primitives(policy, state_norm, info, run_folder.primitives, goal_norm=goal_norm)

@@ -102,15 +102,15 @@ def export_primitives(policy, normaliser, manifest_info: dict, out_dir: str | Pa
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     params = dict(policy.named_parameters())
-    tensors = {n: p.detach().clone().contiguous() for n, p in params.items() if n.startswith("primitive_")}
+    tensors = {n: cpu_copy(p) for n, p in params.items() if n.startswith("primitive_")}
     if not tensors:
         raise ValueError(f"the policy has no primitive_ parameters: only {', '.join(MODELS)} export a primitive set")
     if normaliser is not None:
-        tensors.update({f"state_norm.{k}": v.clone() for k, v in normaliser.state_dict().items()})
+        tensors.update({f"state_norm.{k}": cpu_copy(v) for k, v in normaliser.state_dict().items()})
     gating = {}
     if goal_norm is not None:
-        gating = {n: p.detach().clone().contiguous() for n, p in params.items() if n.startswith("gate_")}
-        gating.update({f"goal_norm.{k}": v.clone() for k, v in goal_norm.state_dict().items()})
+        gating = {n: cpu_copy(p) for n, p in params.items() if n.startswith("gate_")}
+        gating.update({f"goal_norm.{k}": cpu_copy(v) for k, v in goal_norm.state_dict().items()})
     k = getattr(policy, "k", None)
     manifest = {"format_version": FORMAT_VERSION, **manifest_info, "k": None if k is None else int(k),
                 "normaliser": normaliser is not None, "tensors": sorted(tensors),
@@ -159,6 +159,8 @@ def read_manifest(path: str | Path) -> dict:
         raise ValueError(f"{manifest_path}: field 'policy' is {model!r}; a primitive set is one of {', '.join(MODELS)}")
     if "policy_options" in manifest and not isinstance(manifest["policy_options"], dict):
         raise ValueError(f"{manifest_path}: field 'policy_options' is not an object")
+    if not isinstance(manifest.get("licence"), (str, type(None))):
+        raise ValueError(f"{manifest_path}: field 'licence' is not a string (or null: none stated)")
     needed = [("character", str), ("state_size", int), ("action_size", int)]
     needed += [("k", int)] if model in ("mcp", "moe") else []
     needed += [("goal_size", int)] if model == "finetune" else []

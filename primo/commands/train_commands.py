@@ -55,6 +55,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/NAME (created if missing)")
     p.add_argument("--seed", type=int, help="random seed (default: the preset's, 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--licence", metavar="TEXT",
+                   help="the terms the set's weights are under, written into its manifest's `licence` (weights "
+                        "inherit the terms of the motion they were trained on: e.g. \"CC BY-NC 4.0 (Bandai Namco "
+                        "Research Motion dataset)\"; default: none stated)")
     p.add_argument("--num-envs", type=int, help="parallel simulations (default: the preset's); batch = num_envs x steps_per_env")
     p.add_argument("--steps-per-env", type=int, help="steps per simulation per iteration (default: the preset's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -95,7 +99,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also render the policy's first episode in environment 0")
     p.add_argument("--per-clip", action="store_true",
                    help="also play every clip once from its first frame (imitation) and report, per clip, the "
-                        "seconds tracked before a fall or the clip's end (cyclic clips: the time limit)")
+                        "seconds tracked before a fall or the clip's end (cyclic clips: the time limit) and the "
+                        "reward per step while tracked")
     p.add_argument("--json", action="store_true", help="print one JSON line instead of a table")
     p.set_defaults(run=run_eval)
 
@@ -153,11 +158,13 @@ def run_eval(args) -> int:
         print(f"{name:<8}{r['mean_reward_per_step']:>12.3f}{r['mean_episode_length']:>12.1f}{r['fall_rate']:>10.2f}  "
               f"{', '.join(figures)}")
     if args.per_clip and tasks.get(task).clips:
-        print("per clip, from its first frame (seconds tracked / clip length; * fell):")
+        print("per clip, from its first frame (seconds tracked, * fell; reward per step while tracked):")
         for mine, theirs in zip(report["policy"]["clips"], report["random"]["clips"]):
-            mark = lambda c: f"{c['seconds']:.1f}{'*' if c['fell'] else ''}"  # noqa: E731
+            mark = lambda c: f"{c['seconds']:.1f}{'*' if c['fell'] else ''} {c['reward']:.3f}"  # noqa: E731
             length = "cyclic: played to the time limit" if mine["loop"] else f"of {mine['clip_seconds']:.1f} s"
-            print(f"  {Path(mine['clip']).name:<32} policy {mark(mine):>6}  random {mark(theirs):>6}  {length}")
+            print(f"  {Path(mine['clip']).name:<44} policy {mark(mine):>12}  random {mark(theirs):>12}  {length}")
+        whole = sum(not c["fell"] for c in report["policy"]["clips"])
+        print(f"policy: {whole} of {len(report['policy']['clips'])} clips tracked to their end without a fall")
     if args.render:
         print(f"rendered the policy's first episode: {report['render']}")
     return 0
@@ -171,7 +178,10 @@ def run_pretrain(args) -> int:
                                    ("steps_per_env", args.steps_per_env)) if v is not None}
     config = dataclasses.replace(config, **overrides).validate()
     clips = clip_files(args.clips) if args.clips else []
-    result = pretrain(args.character, clips, config, args.out, resume=args.resume, progress=not args.no_progress)
+    if args.licence is not None and not args.licence.strip():
+        raise ValueError("--licence: empty (leave the flag out to state none)")
+    result = pretrain(args.character, clips, config, args.out, resume=args.resume, progress=not args.no_progress,
+                      licence=args.licence)
     if args.json:
         print(json.dumps(result, default=str))
         return 0
