@@ -23,6 +23,7 @@ POLICIES: dict[str, str] = {
     "finetune": "imitation.learning.policies:FinetunePolicy",
     "moe": "imitation.learning.policies:MOEPolicy",
     "latent": "imitation.learning.policies:LatentPolicy",
+    "hierarchical": "imitation.learning.policies:HierarchicalPolicy",
 }
 
 

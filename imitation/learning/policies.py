@@ -13,13 +13,19 @@ function V(s, g) (parameters ``value_net*``, a (1024, 512) ReLU MLP on (s, g) in
   state, a softmax gating network w(s, g); the action density is the Gaussian mixture (E.6).
 - ``latent``: an encoder q(w | g) (pre-training) or q'(w | s, g) (transfer) to an 8-D Gaussian
   latent, KL-regularised to N(0, I), and a policy pi(a | s, w), reparameterised (E.7).
+- ``hierarchical``: k state-only Scratch-sized primitives, each pre-trained on one clip, and a
+  softmax gating w(s, g) whose choice of one primitive is held for a walk cycle (E.4).
 
 The PPO loop's contract, the same for every model: ``policy(state, goal, noise=None)`` returns a
 distribution with ``mean`` (the deterministic action), ``log_prob``, ``entropy``, ``sample`` and
 ``penalty`` (a scalar added to the loss: the latent model's beta KL, 0 elsewhere). A model with a
 ``noise_size`` > 0 is handed standard-normal noise (B, noise_size) that the loop draws from its
 seeded generator and keeps with the sample, so the update re-evaluates the same reparameterised
-draw; ``noise=None`` means the noise's mean (zero), the deterministic policy.
+draw; ``noise=None`` means the noise's mean (zero), the deterministic policy. A model with a
+``memory_size`` > 0 holds a discrete choice across steps (``held_choice``: the hierarchical
+model's primitive, the option-critic's option): it is called ``policy(state, goal, noise,
+memory)``, its samples have ``sample_extra`` columns after the action, and the loop carries the
+memory with ``initial_memory``/``next_memory``.
 
 What transfer reuses is named ``primitive_*`` in every model that pre-trains (MCP's and MOE's
 primitives, the latent model's pi, the finetune network) and what transfer trains fresh is
@@ -39,6 +45,7 @@ from torch import nn
 from imitation.envs.tasks import load
 
 from .config import POLICIES
+from .held_choice import HeldChoiceDistribution, HeldChoiceModel
 
 
 #: Bounds of a primitive's log standard deviation (actions live in about [-1, 1]).
@@ -306,6 +313,81 @@ class LatentPolicy(nn.Module):
         action_mean = self.primitive_policy(torch.cat([state, w], dim=-1))
         penalty = self.beta * gaussian_kl_to_standard(mean, log_std).mean()
         return ActionDistribution(action_mean, self.std.expand_as(action_mean), penalty)
+
+    def value(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return self.value_net(torch.cat([state, goal], dim=-1)).squeeze(-1)
+
+
+#: Control steps a hierarchical model's primitive acts once chosen: a walk cycle. The supplement
+#: (E.4) gives "approximately 1 second, the equivalent of about 30 timesteps"; our control rate
+#: is 30 Hz (``envs.base.DEFAULT_CONTROL_HZ``) and the bundled walk's cycle is 1.0 s
+#: (``data_fixtures/gait.py``, ``Gait.cycle``), so 30 steps.
+HOLD_STEPS = 30
+
+
+class HierarchicalPolicy(HeldChoiceModel, nn.Module):
+    """The paper's hierarchical model (E.4): k primitives pi_i(a | s), each its own Scratch-sized
+    network (a (1024, 512) ReLU MLP on the state only, linear mean, fixed diagonal std),
+    pre-trained by imitation of one clip each and frozen; a gating network w(s, g) ((1024, 512)
+    ReLU, softmax over the k) picks one primitive, which then acts for ``hold`` control steps
+    (a walk cycle, ``HOLD_STEPS``) or until the episode ends: a held choice (``held_choice``).
+    PPO trains the gating over its discrete choice: a sample's log-probability is log w_c(s, g)
+    where the choice c was made (plus the primitive's Gaussian, constant while it is frozen).
+
+    The k networks are batched as (k, in, out) weights. Each primitive was trained under its own
+    state normaliser; ``primitive_in_scale``/``primitive_in_shift`` (k, S) map the set's
+    normalised state to each primitive's (fixed: identity for one primitive being pre-trained,
+    set by ``hierarchical.assemble``). With k = 1 (pre-training one primitive) there is nothing to
+    choose and no gating network."""
+
+    def __init__(self, state_size: int, goal_size: int, action_size: int, k: int = 7, hold: int = HOLD_STEPS,
+                 std: float = 0.2, obs_clip: float = 10.0):
+        super().__init__()
+        if k < 1 or hold < 1:
+            raise ValueError(f"k and hold must be at least 1, got k={k}, hold={hold}")
+        self.k, self.hold, self.action_size, self.obs_clip = k, hold, action_size, float(obs_clip)
+        self.primitive_in_scale = nn.Parameter(torch.ones(k, state_size), requires_grad=False)
+        self.primitive_in_shift = nn.Parameter(torch.zeros(k, state_size), requires_grad=False)
+        sizes = [state_size, 1024, 512, action_size]   # Scratch's network, on the state only
+        self.primitive_layers = len(sizes) - 1
+        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+            weight, bias = torch.empty(k, a, b), torch.empty(k, b)
+            for j in range(k):   # as nn.Linear initialises each network's layer
+                layer = nn.Linear(a, b)
+                weight[j], bias[j] = layer.weight.data.T, layer.bias.data
+            self.register_parameter(f"primitive_w{i}", nn.Parameter(weight))
+            self.register_parameter(f"primitive_b{i}", nn.Parameter(bias))
+        self.register_buffer("std", torch.full((action_size,), float(std)))
+        if k > 1:
+            self.gate_net = nn.Sequential(mlp([state_size + goal_size, 1024, 512]), nn.Linear(512, k))
+        self.value_net = nn.Sequential(mlp([state_size + goal_size, 1024, 512]), nn.Linear(512, 1))
+
+    def primitives(self, state: torch.Tensor) -> torch.Tensor:
+        """Means (B, k, A) of the k primitives: functions of the state only."""
+        h = (state.unsqueeze(1) * self.primitive_in_scale + self.primitive_in_shift).clamp(-self.obs_clip, self.obs_clip)
+        for i in range(self.primitive_layers):
+            h = torch.einsum("bki,kio->bko", h, getattr(self, f"primitive_w{i}")) + getattr(self, f"primitive_b{i}")
+            if i < self.primitive_layers - 1:
+                h = torch.relu(h)
+        return h
+
+    def gate(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Log weights (B, k) of the softmax gating w(s, g)."""
+        if self.k == 1:
+            return state.new_zeros(state.shape[0], 1)
+        return torch.log_softmax(self.gate_net(torch.cat([state, goal], dim=-1)), dim=-1)
+
+    def forward(self, state: torch.Tensor, goal: torch.Tensor, noise=None,
+                memory: torch.Tensor | None = None) -> HeldChoiceDistribution:
+        """The distribution of this step given the held choice ``memory`` (B, 2) (None: every
+        row at an episode's start): a new choice is due where none is held or it has acted for
+        ``hold`` steps."""
+        if memory is None:
+            memory = self.initial_memory(state.shape[0], state.device)
+        held, age = memory[:, 0].long(), memory[:, 1]
+        end_prob = ((held < 0) | (age >= self.hold)).to(state.dtype)
+        means = self.primitives(state)
+        return HeldChoiceDistribution(self.gate(state, goal), end_prob, held, means, self.std.expand_as(means))
 
     def value(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         return self.value_net(torch.cat([state, goal], dim=-1)).squeeze(-1)
