@@ -61,14 +61,39 @@ def load_primitive_set(path: str | Path) -> tuple[Actor, dict]:
 
 
 def deterministic_actor(policy: torch.nn.Module, state_norm: RunningNorm, goal_norm: RunningNorm) -> Actor:
-    """The policy's mean action, clamped to [-1, 1], for raw (unnormalised) observations."""
+    """The policy's mean action, clamped to [-1, 1], for raw (unnormalised) observations. For a
+    model that holds a choice across steps (``held_choice``) the actor keeps each environment's
+    memory (the most probable choice, held as in training) and has ``after_step(done)``, which
+    the caller calls after every env step with the episodes that ended."""
     policy.eval()
+    if getattr(policy, "memory_size", 0):
+        return held_choice_actor(policy, state_norm, goal_norm)
 
     @torch.no_grad()
     def act(state: np.ndarray, goal: np.ndarray) -> np.ndarray:
         dist = policy(state_norm(torch.from_numpy(state)), goal_norm(torch.from_numpy(goal)))
         return dist.mean.clamp(-1.0, 1.0).numpy()
 
+    return act
+
+
+def held_choice_actor(policy: torch.nn.Module, state_norm: RunningNorm, goal_norm: RunningNorm) -> Actor:
+    """``deterministic_actor`` of a held-choice model: ``mode`` of its distribution given the
+    memory, which ``act.after_step(done)`` advances."""
+    kept: dict = {"memory": None, "sample": None}
+
+    @torch.no_grad()
+    def act(state: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        if kept["memory"] is None or len(kept["memory"]) != len(state):
+            kept["memory"] = policy.initial_memory(len(state))
+        kept["sample"] = policy(state_norm(torch.from_numpy(state)), goal_norm(torch.from_numpy(goal)), None,
+                                kept["memory"]).mode()
+        return kept["sample"][:, :-policy.sample_extra].clamp(-1.0, 1.0).numpy()
+
+    def after_step(done: np.ndarray) -> None:
+        kept["memory"] = policy.next_memory(kept["memory"], kept["sample"], torch.from_numpy(np.asarray(done)))
+
+    act.after_step = after_step
     return act
 
 
@@ -90,8 +115,11 @@ def evaluate(env, actor: Actor, episodes: int, record: bool = False) -> dict:
     rewards, terms, diagnostics, finished, falls = [], {}, {}, [], 0
     names = getattr(env, "diagnostics", ())
     frames, recording = [np.array(env.sim.qpos[0])], record
+    after_step = getattr(actor, "after_step", None)   # a held-choice actor's memory
     while len(finished) < episodes:
         state, goal, reward, terminated, truncated, info = env.step(actor(state, goal))
+        if after_step:
+            after_step(terminated | truncated)
         rewards.append(reward)
         for k, v in reward_terms(info, env.num_envs, names).items():
             terms.setdefault(k, []).append(v)
@@ -130,8 +158,11 @@ def track_clips(env, actor: Actor) -> list[dict]:
     state, goal = env.reset_to(np.arange(n), np.zeros(n, dtype=np.int64))
     steps, fell, running = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), np.ones(n, dtype=bool)
     total = np.zeros(n)
+    after_step = getattr(actor, "after_step", None)
     while running.any():
         state, goal, reward, terminated, truncated, _ = env.step(actor(state, goal))
+        if after_step:
+            after_step(terminated | truncated)
         steps += running
         total += np.where(running, reward, 0.0)
         fell |= running & terminated
