@@ -13,6 +13,7 @@ from imitation.envs import tasks
 from motion.formats import content_sha256
 
 from . import policies
+from .checkpoints import read_checkpoint_meta
 from .config import PPOConfig
 from .normalizers import RunningNorm
 from .ppo import run_ppo
@@ -26,10 +27,35 @@ def file_hashes(clips: list) -> list[dict]:
     return [{"file": str(c), "content_sha256": content_sha256(c)} for c in clips]
 
 
+def initial_model(path: str | Path, character: str, config: PPOConfig, env) -> tuple:
+    """(policy, state normaliser, goal normaliser, provenance) to go on pre-training from the
+    primitive set at ``path`` (a folder or bundled name) with its pre-training gating network:
+    e.g. the set trained on primo's synthetic walks, on real motion capture. Its normalisers go
+    on adapting as in any run; the value network is fresh (seeded by the caller). The set must be
+    of ``character``, of the model and options ``config`` trains, and fit ``env``'s sizes; a
+    mismatch is a ValueError naming the field. Provenance: the set's path and weights' SHA-256."""
+    from .primitive_set import load_pretrain_gating, load_primitives, model_of, model_policy
+
+    tensors, manifest = load_primitives(path, character=character, state_size=env.state_size,
+                                        action_size=env.action_size)
+    name, options = model_of(manifest)
+    if (name, options) != (config.policy, config.policy_options):
+        raise ValueError(f"init {path}: a {name} set with options {options}; the preset trains {config.policy} "
+                         f"with {config.policy_options}")
+    if manifest.get("goal_size") != env.goal_size:
+        raise ValueError(f"init {path}: goal_size {manifest.get('goal_size')} in its manifest, the task's is "
+                         f"{env.goal_size}")
+    gating = load_pretrain_gating(path)
+    policy, _ = model_policy(name, options, manifest, env.goal_size, tensors, gating, where=f"init {path}")
+    state_norm = RunningNorm.from_tensors(tensors, "state_norm.", config.obs_clip)
+    goal_norm = RunningNorm.from_tensors(gating, "goal_norm.", config.obs_clip)
+    return policy, state_norm, goal_norm, {"set": str(path), "sha256": manifest["sha256"]}
+
+
 def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path, resume: bool = False,
              progress: bool = True, env_config=None, on_iteration: Callable[[dict], bool | None] | None = None,
              backend: str = "native", device: str = "cpu", task: str | None = None,
-             licence: str | None = None) -> dict:
+             licence: str | None = None, init: str | Path | None = None) -> dict:
     """Pre-train ``config.policy`` on ``character`` for ``config.budget`` samples on the
     character's pre-training task (``tasks.pretraining_task``: imitation of ``clips``; the
     direction task for the Ant, without clips), ``env_config`` that task's config (None: its
@@ -39,7 +65,9 @@ def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path
     learning curve, tensorboard/) and, for a model that pre-trains a primitive set
     (``primitive_set.MODELS``: mcp, moe, latent, finetune), the set ``primitives/`` with the rest
     of the pre-trained policy beside it; ``licence``: the terms its weights are under, for its
-    manifest (weights inherit the terms of the motion they learnt from). ``backend``/``device``: the env's physics
+    manifest (weights inherit the terms of the motion they learnt from); ``init``: a primitive
+    set to start from instead of fresh weights (``initial_model``; recorded in the checkpoint and
+    the manifest as ``initialised_from``). ``backend``/``device``: the env's physics
     (``physics.BACKENDS``; the learner stays on the CPU). Returns the final metrics row plus paths."""
     cfg = config.validate()
     run_folder = RunFolder(out_dir)
@@ -47,17 +75,25 @@ def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path
     env = tasks.make(task, character, cfg.num_envs, cfg.seed, clips=clips, config=env_config, backend=backend,
                      device=device)
     torch.manual_seed(cfg.seed)
-    policy = policies.build(cfg.policy, env.state_size, env.goal_size, env.action_size, **cfg.policy_options)
-    state_norm = RunningNorm(env.state_size, cfg.obs_clip)
-    goal_norm = RunningNorm(env.goal_size, cfg.obs_clip)
+    start = None
+    if init is not None:
+        policy, state_norm, goal_norm, start = initial_model(init, character, cfg, env)
+    else:
+        policy = policies.build(cfg.policy, env.state_size, env.goal_size, env.action_size, **cfg.policy_options)
+        state_norm = RunningNorm(env.state_size, cfg.obs_clip)
+        goal_norm = RunningNorm(env.goal_size, cfg.obs_clip)
+        if resume and run_folder.checkpoint.is_file():  # a resumed run keeps where it started from
+            start = read_checkpoint_meta(run_folder.checkpoint).get("initialised_from")
     run = run_ppo(env, policy, cfg, run_folder.path, state_norm=state_norm, goal_norm=goal_norm,
-                  meta={"character": character, "task": task, "clips": [str(c) for c in clips]},
+                  meta={"character": character, "task": task, "clips": [str(c) for c in clips],
+                        "initialised_from": start},
                   resume=resume, progress=progress, on_iteration=on_iteration)
     final = run["rows"][-1] if run["rows"] else {}
     info = {"character": character, "task": task, "policy": cfg.policy, "policy_options": cfg.policy_options,
             "state_size": env.state_size, "goal_size": env.goal_size, "action_size": env.action_size,
             "clips": file_hashes([c for c in clips if isinstance(c, (str, Path))]),
-            "budget": cfg.budget, "samples": run["samples"], "final_metrics": final, "licence": licence}
+            "budget": cfg.budget, "samples": run["samples"], "final_metrics": final, "licence": licence,
+            "initialised_from": start}
     exported = None
     if cfg.policy in MODELS and not run["stopped"]:
         exported = export_primitives(policy, state_norm, info, run_folder.primitives, goal_norm=goal_norm)

@@ -55,6 +55,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/NAME (created if missing)")
     p.add_argument("--seed", type=int, help="random seed (default: the preset's, 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--init", metavar="SET",
+                   help="start from this primitive set (a folder or bundled name, with its pre-training gating "
+                        "network) instead of fresh weights, e.g. to go on pre-training the synthetic `humanoid` set "
+                        "on your own motion capture; it must be of the character and the preset's model; the new "
+                        "set's manifest records it (initialised_from)")
     p.add_argument("--licence", metavar="TEXT",
                    help="the terms the set's weights are under, written into its manifest's `licence` (weights "
                         "inherit the terms of the motion they were trained on: e.g. \"CC BY-NC 4.0 (Bandai Namco "
@@ -181,7 +186,7 @@ def run_pretrain(args) -> int:
     if args.licence is not None and not args.licence.strip():
         raise ValueError("--licence: empty (leave the flag out to state none)")
     result = pretrain(args.character, clips, config, args.out, resume=args.resume, progress=not args.no_progress,
-                      licence=args.licence)
+                      licence=args.licence, init=args.init)
     if args.json:
         print(json.dumps(result, default=str))
         return 0
