@@ -16,6 +16,12 @@ from primo.files import atomic_write_bytes
 CHECKPOINT_FORMAT = 1
 
 
+def cpu_copy(t: torch.Tensor) -> torch.Tensor:
+    """A checkpoint's copy of a tensor: detached, contiguous, on the CPU whatever device it lives
+    on (checkpoints and exported sets are device-independent)."""
+    return t.detach().to("cpu", copy=True).contiguous()
+
+
 def prefixed(tensors: dict, prefix: str) -> dict:
     """The tensors named ``prefix...``, with the prefix taken off their names."""
     return {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
@@ -43,13 +49,14 @@ def optimizer_tensors(prefix: str, opt: torch.optim.Optimizer) -> tuple[dict, di
     for pid, st in sd["state"].items():
         for key, v in st.items():
             if torch.is_tensor(v):
-                tensors[f"{prefix}.{pid}.{key}"] = v.detach().clone().contiguous()
+                tensors[f"{prefix}.{pid}.{key}"] = cpu_copy(v)
             else:
                 scalars[f"{pid}.{key}"] = v
     return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
 
 
 def load_optimizer(prefix: str, opt: torch.optim.Optimizer, tensors: dict, meta: dict) -> None:
+    """Take back ``optimizer_tensors``' state (torch moves each tensor to its parameter's device)."""
     state: dict = {}
     for name, v in tensors.items():
         if name.startswith(prefix + "."):

@@ -10,12 +10,19 @@ iteration depends on (parameters, optimiser state, normalisers, every RNG and th
 full state), so ``resume=True`` continues exactly as an uninterrupted run would. Ctrl-C writes
 the last iteration boundary's checkpoint. Pre-training (``pretrain``) and transfer training
 (``transfer``) both run it.
+
+The learner (policy, normalisers, rollout buffers, GAE, the update, the loop's generator) runs
+on ``device`` ("cpu" or "cuda", ``learner_device``); observations cross from the env to it and
+actions back as numpy arrays. Checkpoints hold CPU copies, so a run resumes or is evaluated on
+either device; exactly (bit for bit) on the device it was checkpointed on, since the generator's
+state is per device type (CPU: Mersenne Twister, CUDA: Philox) and so are the kernels' roundings.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import Callable
 
@@ -23,9 +30,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from imitation.envs.physics import DEVICES
+
 from .advantages import gae
-from .checkpoints import (CHECKPOINT_FORMAT, env_state, load_optimizer, optimizer_tensors, prefixed, read_checkpoint,
-                          restore_env, write_checkpoint)
+from .checkpoints import (CHECKPOINT_FORMAT, cpu_copy, env_state, load_optimizer, optimizer_tensors, prefixed,
+                          read_checkpoint, restore_env, write_checkpoint)
 from .config import PPOConfig
 from .normalizers import RunningNorm
 from .run_folder import RunFolder
@@ -38,9 +47,28 @@ from .runlog import UPDATE_STATS, TensorBoard, plot_learning_curve, read_metrics
 LOG_FILES_EVERY_S = 30.0
 
 
+def learner_device(device: str | torch.device) -> torch.device:
+    """The torch device of a learner on ``device`` ("cpu" or "cuda"); a name torch cannot use here
+    is a ValueError that says why (torch built without CUDA, or no GPU visible to it)."""
+    name = str(device)
+    if name not in DEVICES:
+        raise ValueError(f"unknown device {name!r}; known: {', '.join(DEVICES)}")
+    if name == "cuda" and not torch.cuda.is_available():
+        why = ("this torch is a CPU-only build" if torch.version.cuda is None
+               else f"this torch (CUDA {torch.version.cuda}) finds no GPU or driver")
+        raise ValueError(f"device 'cuda': torch {torch.__version__} sees no CUDA device ({why}); use device 'cpu'")
+    return torch.device(name)
+
+
+def physics_device(backend: str, device: str) -> str:
+    """The device of the env's physics for a run on ``device``: the learner's, but for the native
+    backend, whose physics runs on the CPU only (a native run on "cuda" has its learner there)."""
+    return "cpu" if backend == "native" else device
+
+
 def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_norm: RunningNorm, goal_norm: RunningNorm,
             meta: dict, resume: bool = False, progress: bool = True, update_state_norm: bool = True,
-            on_iteration: Callable[[dict], bool | None] | None = None) -> dict:
+            on_iteration: Callable[[dict], bool | None] | None = None, device: str = "cpu") -> dict:
     """The PPO loop over a batch env (any task of the registry) until ``cfg.budget`` samples,
     writing into the run folder ``out`` (``RunFolder``).
 
@@ -49,7 +77,8 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
     theirs). ``meta`` (character, task, ...) goes into the checkpoint, and a resumed run must
     match it. ``on_iteration(row)`` is called after every iteration with its metrics row plus
     ``budget`` and ``eta_s``; returning True stops the run at that iteration boundary, with a
-    checkpoint. Returns rows, samples, iteration and stopped."""
+    checkpoint. ``device``: where the learner runs (``learner_device``); ``policy`` and the
+    normalisers are moved there (in place). Returns rows, samples, iteration and stopped."""
     from tqdm import tqdm
 
     out = Path(out)
@@ -61,6 +90,8 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
     if resume and not ckpt_path.exists():
         raise ValueError(f"{ckpt_path}: no checkpoint to resume")
 
+    dev = learner_device(device)
+    policy.to(dev), state_norm.to(dev), goal_norm.to(dev)
     N, T = cfg.num_envs, cfg.steps_per_env
     # A reparameterised model's noise (policies: the latent model's), drawn here and kept with
     # each sample so that the update re-evaluates the very draw that chose the action.
@@ -75,7 +106,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
         return torch.optim.Adam(params, lr=lr, eps=1e-5)
 
     policy_opt, value_opt = make_opt(policy_params, cfg.policy_lr), make_opt(value_params, cfg.value_lr)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    gen = torch.Generator(device=dev).manual_seed(cfg.seed)
     iteration, samples = 0, 0
     episode_len = np.zeros(N, dtype=np.int64)
     rows: list[dict] = []
@@ -94,7 +125,12 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
         goal_norm.load_state_dict(prefixed(tensors, "goal_norm."))
         load_optimizer("policy_opt", policy_opt, tensors, saved["policy_opt"])
         load_optimizer("value_opt", value_opt, tensors, saved["value_opt"])
-        gen.set_state(tensors["torch_generator"])
+        if saved.get("generator_device", "cpu") == dev.type:
+            gen.set_state(tensors["torch_generator"])
+        else:  # another device's generator state: a stream of its own, seeded by where the run is
+            warnings.warn(f"{ckpt_path}: checkpointed with the learner on {saved['generator_device']!r}, resumed on "
+                          f"{dev.type!r}: the run continues, not bit for bit as it would have there", stacklevel=2)
+            gen.manual_seed(cfg.seed + saved["iteration"])
         episode_len[:] = tensors["episode_len"].numpy()
         state, goal = restore_env(env, tensors, saved["env"])
         iteration, samples = saved["iteration"], saved["samples"]
@@ -104,9 +140,9 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
 
     def snapshot() -> tuple[dict, dict]:
         """Everything the next iteration depends on, copied now (an iteration boundary)."""
-        tensors = {f"policy.{k}": v.detach().clone().contiguous() for k, v in policy.state_dict().items()}
-        tensors.update({f"state_norm.{k}": v.clone() for k, v in state_norm.state_dict().items()})
-        tensors.update({f"goal_norm.{k}": v.clone() for k, v in goal_norm.state_dict().items()})
+        tensors = {f"policy.{k}": cpu_copy(v) for k, v in policy.state_dict().items()}
+        tensors.update({f"state_norm.{k}": cpu_copy(v) for k, v in state_norm.state_dict().items()})
+        tensors.update({f"goal_norm.{k}": cpu_copy(v) for k, v in goal_norm.state_dict().items()})
         pt, pm = optimizer_tensors("policy_opt", policy_opt)
         vt, vm = optimizer_tensors("value_opt", value_opt)
         et, em = env_state(env, state, goal)
@@ -115,10 +151,16 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
         tensors["episode_len"] = torch.from_numpy(episode_len.copy())
         saved = {**meta, "format": CHECKPOINT_FORMAT, "iteration": iteration, "samples": samples,
                  "config": dataclasses.asdict(cfg), "policy_opt": pm, "value_opt": vm, "env": em}
+        if dev.type != "cpu":  # absent: a CPU generator's state (every run before the learner moved)
+            saved["generator_device"] = dev.type
         return tensors, saved
 
+    def on_learner(x) -> torch.Tensor:
+        """An env's array on the learner's device (on the CPU, numpy's memory shared)."""
+        return torch.as_tensor(x, device=dev)
+
     def obs(s, g) -> tuple[torch.Tensor, torch.Tensor]:
-        return state_norm(torch.from_numpy(s)), goal_norm(torch.from_numpy(g))
+        return state_norm(on_learner(s)), goal_norm(on_learner(g))
 
     written = {"rows": len(rows), "at": -math.inf}
 
@@ -142,12 +184,13 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
         while iteration < total_iters:
             t0 = time.perf_counter()
             # --- collect T steps of N environments with the current policy ----------------
-            b_s = torch.zeros(T, N, env.state_size)
-            b_g = torch.zeros(T, N, env.goal_size)
-            b_a = torch.zeros(T, N, env.action_size)
-            b_noise = torch.zeros(T, N, Z)
-            b_logp, b_v, b_next_v, b_r = (torch.zeros(T, N) for _ in range(4))
-            b_term, b_done = torch.zeros(T, N, dtype=torch.bool), torch.zeros(T, N, dtype=torch.bool)
+            b_s = torch.zeros(T, N, env.state_size, device=dev)
+            b_g = torch.zeros(T, N, env.goal_size, device=dev)
+            b_a = torch.zeros(T, N, env.action_size, device=dev)
+            b_noise = torch.zeros(T, N, Z, device=dev)
+            b_logp, b_v, b_next_v, b_r = (torch.zeros(T, N, device=dev) for _ in range(4))
+            b_term = torch.zeros(T, N, dtype=torch.bool, device=dev)
+            b_done = torch.zeros(T, N, dtype=torch.bool, device=dev)
             raw_s, raw_g = [], []
             # Inference on one thread while MuJoCo's pool steps the physics: torch's idle
             # threads spin-wait after each small product and take the cores from the physics.
@@ -157,19 +200,19 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
             finished_lengths: list[int] = []
             finals: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
             for t in range(T):
-                raw_s.append(state), raw_g.append(goal)
-                s, g = obs(state, goal)
+                raw_s.append(on_learner(state)), raw_g.append(on_learner(goal))
+                s, g = state_norm(raw_s[-1]), goal_norm(raw_g[-1])
                 with torch.inference_mode():
-                    noise = torch.randn(N, Z, generator=gen) if Z else None
+                    noise = torch.randn(N, Z, generator=gen, device=dev) if Z else None
                     dist = policy(s, g, noise)
                     action = dist.sample(gen)
                     b_logp[t] = dist.log_prob(action)
                 b_s[t], b_g[t], b_a[t] = s, g, action
                 if Z:
                     b_noise[t] = noise
-                state, goal, reward, terminated, truncated, info = env.step(action.numpy())
-                b_r[t] = torch.from_numpy(reward)
-                b_term[t], b_done[t] = torch.from_numpy(terminated), torch.from_numpy(terminated | truncated)
+                state, goal, reward, terminated, truncated, info = env.step(action.cpu().numpy())
+                b_r[t] = on_learner(reward)
+                b_term[t], b_done[t] = on_learner(terminated), on_learner(terminated | truncated)
                 for k, v in reward_terms(info, N, diagnostic_names).items():
                     terms[k] = terms.get(k, 0.0) + float(np.mean(v)) / T
                 for k, v in diagnostic_values(info, diagnostic_names).items():
@@ -193,11 +236,11 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                                                 np.concatenate([f[3] for f in finals])))
                     steps = np.concatenate([np.full(len(f[1]), f[0]) for f in finals])
                     envs = np.concatenate([f[1] for f in finals])
-                    b_next_v[torch.from_numpy(steps), torch.from_numpy(envs)] = final_v
+                    b_next_v[on_learner(steps), on_learner(envs)] = final_v
             adv, ret = gae(b_r, b_v, b_next_v, b_term, b_done, cfg.gamma, cfg.lam)
             if update_state_norm:
-                state_norm.update(torch.from_numpy(np.stack(raw_s)))
-            goal_norm.update(torch.from_numpy(np.stack(raw_g)))
+                state_norm.update(torch.stack(raw_s))
+            goal_norm.update(torch.stack(raw_g))
             collect_s = time.perf_counter() - t0
 
             # --- PPO update -------------------------------------------------------------
@@ -210,7 +253,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
             for _ in range(cfg.epochs):
                 if cfg.target_kl > 0 and n_mb and stats["approx_kl"] / n_mb > cfg.target_kl:
                     break  # the policy moved far enough from the one that collected the batch
-                perm = torch.randperm(B, generator=gen)
+                perm = torch.randperm(B, generator=gen, device=dev)
                 for start in range(0, B, cfg.minibatch):
                     idx = perm[start:start + cfg.minibatch]
                     dist = policy(f_s[idx], f_g[idx], f_noise[idx] if Z else None)
@@ -234,12 +277,11 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                         nn.utils.clip_grad_norm_(policy_params, cfg.max_grad_norm)
                         nn.utils.clip_grad_norm_(value_params, cfg.max_grad_norm)
                     policy_opt.step(), value_opt.step()
-                    with torch.no_grad():
-                        stats["policy_loss"] += pg_loss.item()
-                        stats["value_loss"] += v_loss.item()
-                        stats["entropy"] += entropy.item()
-                        stats["approx_kl"] += ((ratio - 1) - log_ratio).mean().item()
-                        stats["clip_frac"] += ((ratio - 1).abs() > cfg.clip).float().mean().item()
+                    with torch.no_grad():  # summed on the device in float64 (as Python floats would be): no sync
+                        for k, v in (("policy_loss", pg_loss), ("value_loss", v_loss), ("entropy", entropy),
+                                     ("approx_kl", ((ratio - 1) - log_ratio).mean()),
+                                     ("clip_frac", ((ratio - 1).abs() > cfg.clip).float().mean())):
+                            stats[k] = stats[k] + v.double()
                     n_mb += 1
             iteration += 1
             samples += B
@@ -252,7 +294,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                    "episodes": len(finished_lengths), "falls": int(b_term.sum())}
             row.update({k if k.startswith("r_") else f"r_{k}": v for k, v in terms.items()})  # no r_r_cv
             row.update(diagnostics)
-            row.update({k: v / max(n_mb, 1) for k, v in stats.items()})
+            row.update({k: float(v) / max(n_mb, 1) for k, v in stats.items()})
             row["minibatches"] = n_mb  # fewer than epochs x batch / minibatch when target_kl ended the update
             rows.append(row)
             if time.perf_counter() - written["at"] >= LOG_FILES_EVERY_S:

@@ -99,8 +99,11 @@ def export_primitives(policy, normaliser, manifest_info: dict, out_dir: str | Pa
     RunningNorm of the state, or None) into ``out_dir``; returns the folder. ``manifest_info``:
     character, policy, policy_options, state_size, goal_size, action_size, clips, budget,
     final_metrics, ... (k comes from the policy). With ``goal_norm`` (the pre-training goal's
-    RunningNorm) the rest of the pre-trained policy (``gate_*``) is written too."""
+    RunningNorm) the rest of the pre-trained policy (``gate_*``) is written too. Tensors are
+    written from CPU copies, whatever device the policy is on."""
     from safetensors.torch import save
+
+    from .checkpoints import cpu_copy
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     params = dict(policy.named_parameters())

@@ -30,10 +30,10 @@ from primo.files import atomic_write_bytes, atomic_write_text
 from imitation.envs import tasks
 
 from . import primitive_set as psets
-from .checkpoints import read_checkpoint
+from .checkpoints import cpu_copy, read_checkpoint
 from .evaluate import deterministic_actor, evaluate, random_actor
 from .normalizers import RunningNorm
-from .ppo import run_ppo
+from .ppo import learner_device, physics_device, run_ppo
 from .transfer_request import DEFAULT_PRESET, MODES, FieldError, transfer_config, validate_request  # noqa: F401
 from .run_folder import GATING_MANIFEST, GATING_PRIMITIVES, GATING_WEIGHTS, RunFolder
 
@@ -51,9 +51,11 @@ def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *,
     as in ``ppo.run_ppo`` (return True to stop at the iteration boundary, with a checkpoint).
     ``start``: where episodes start in training, "default" (the task's standing pose) or
     "reference" (reference states of the set's pre-training corpus, ``TransferConfig.start``);
-    evaluation always starts as the task defines. Returns samples, reward, episode_length,
-    stopped, and the paths (artifact None if stopped)."""
+    evaluation always starts as the task defines. ``backend``: the env's physics; ``device``: where
+    the learner runs and the warp backend's physics (as for ``pretrain``). Returns samples,
+    reward, episode_length, stopped, and the paths (artifact None if stopped)."""
     manifest = validate_request(task, primitive_set, mode, budget, preset, overrides, seed, start)
+    learner_device(device)  # a device torch cannot use is refused before the env is built
     folder = Path(manifest["path"])
     cfg = transfer_config(preset, overrides, budget, seed, manifest)
     run_folder = RunFolder(out_dir)
@@ -67,7 +69,8 @@ def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *,
             recorded = saved.get(key, "default" if key == "start" else None)  # runs before start had the default
             if recorded != meta[key]:
                 raise ValueError(f"{checkpoint}: {key} is {recorded!r} in the checkpoint, {meta[key]!r} now")
-    env = tasks.make(task, manifest["character"], cfg.num_envs, seed, config=env_config, backend=backend, device=device)
+    env = tasks.make(task, manifest["character"], cfg.num_envs, seed, config=env_config, backend=backend,
+                     device=physics_device(backend, device))
     if env.state_size != manifest["state_size"] or env.action_size != manifest["action_size"]:
         raise FieldError("primitive_set", f"the set's state/action sizes ({manifest['state_size']}, "
                                           f"{manifest['action_size']}) are not the task's ({env.state_size}, "
@@ -81,7 +84,7 @@ def train_transfer(task: str, primitive_set: str | Path, out_dir: str | Path, *,
     goal_norm = RunningNorm(env.goal_size, cfg.obs_clip)
     report = None if on_iteration is None else (lambda row: on_iteration(task_figures(row)))
     run = run_ppo(env, policy, cfg, run_folder.path, state_norm=state_norm, goal_norm=goal_norm, meta=meta, resume=resume,
-                  progress=progress, update_state_norm=False, on_iteration=report)
+                  progress=progress, update_state_norm=False, on_iteration=report, device=device)
     final = task_figures(run["rows"][-1]) if run["rows"] else {}
     artifact = None
     if not run["stopped"]:
@@ -126,12 +129,12 @@ def export_gating(policy, goal_norm: RunningNorm, state_norm: RunningNorm, out: 
     from safetensors.torch import save
     out.mkdir(parents=True, exist_ok=True)
     params = dict(policy.named_parameters())
-    gating = {n: p.detach().clone().contiguous() for n, p in params.items() if n.startswith("gate_")}
-    gating.update({f"goal_norm.{k}": v.clone() for k, v in goal_norm.state_dict().items()})
+    gating = {n: cpu_copy(p) for n, p in params.items() if n.startswith("gate_")}
+    gating.update({f"goal_norm.{k}": cpu_copy(v) for k, v in goal_norm.state_dict().items()})
     files = {"gating": GATING_WEIGHTS, "primitives": None}
     if info["mode"] == "gating+primitives":
-        tuned = {n: p.detach().clone().contiguous() for n, p in params.items() if n.startswith("primitive_")}
-        tuned.update({f"state_norm.{k}": v.clone() for k, v in state_norm.state_dict().items()})
+        tuned = {n: cpu_copy(p) for n, p in params.items() if n.startswith("primitive_")}
+        tuned.update({f"state_norm.{k}": cpu_copy(v) for k, v in state_norm.state_dict().items()})
         atomic_write_bytes(out / GATING_PRIMITIVES, save(tuned))
         files["primitives"] = GATING_PRIMITIVES
     atomic_write_bytes(out / GATING_WEIGHTS, save(gating, metadata={"format_version": str(GATING_FORMAT)}))

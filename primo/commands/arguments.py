@@ -28,3 +28,15 @@ def key_value(text: str) -> tuple[str, object]:
         return key.strip(), json.loads(value)
     except json.JSONDecodeError:
         return key.strip(), value
+
+
+def add_training_device(parser: argparse.ArgumentParser) -> None:
+    """``--backend`` and ``--device`` of a training command (``pretrain``, ``transfer``): the
+    env's physics, and where the learner runs. Checked where they are used (an unknown backend or
+    device, or CUDA that torch cannot see, is one error line)."""
+    parser.add_argument("--backend", default="native",
+                        help="physics backend of the training: native (default; MuJoCo's batch on the CPU) or warp "
+                             "(MuJoCo Warp, on --device)")
+    parser.add_argument("--device", default="cpu",
+                        help="where the learner (policy, PPO update) runs, and the warp backend's physics: cpu "
+                             "(default) or cuda; the native backend's physics stays on the CPU")

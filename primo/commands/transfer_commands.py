@@ -12,7 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from primo.commands.arguments import key_value, parse_samples
+from primo.commands.arguments import add_training_device, key_value, parse_samples
 
 # A FieldError's field -> the flag that set it, so that the error names what the user typed.
 FLAGS = {"task": "--task", "primitive_set": "--primitive-set", "mode": "--mode", "budget": "--budget",
@@ -54,8 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start", choices=("default", "reference"), default="default",
                    help="where training episodes start: standing in the default pose (default), or in reference "
                         "states of the set's pre-training corpus; evaluation always starts as the task defines")
-    p.add_argument("--backend", default="native", help="physics backend of the training: native (default) or warp")
-    p.add_argument("--device", default="cpu", help="device of the warp backend: cpu (default) or cuda")
+    add_training_device(p)
     p.add_argument("--episodes", type=int, default=32, help="episodes of the evaluation (default 32, the README's)")
     p.add_argument("--eval-envs", type=int, default=16,
                    help="environments of the evaluation (default 16, the README's)")
