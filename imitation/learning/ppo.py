@@ -96,6 +96,14 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
     # A reparameterised model's noise (policies: the latent model's), drawn here and kept with
     # each sample so that the update re-evaluates the very draw that chose the action.
     Z = getattr(policy, "noise_size", 0)
+    # A model that holds a discrete choice across steps (held_choice: the hierarchical model's
+    # primitive, the option-critic's option) carries a memory per environment, kept with each
+    # sample; its samples have columns after the action (the choice) that the env does not take.
+    M = getattr(policy, "memory_size", 0)
+    W = env.action_size + getattr(policy, "sample_extra", 0)
+
+    def act(s, g, noise, mem):
+        return policy(s, g, noise, mem) if M else policy(s, g, noise)
     update_threads = torch.get_num_threads()
     value_params = [p for n, p in policy.named_parameters() if n.startswith("value_net") and p.requires_grad]
     policy_params = [p for n, p in policy.named_parameters() if not n.startswith("value_net") and p.requires_grad]
@@ -137,6 +145,9 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
         rows = [r for r in read_metrics(metrics_path) if r["samples"] <= samples]
     else:
         state, goal = env.reset(seed=cfg.seed)
+    memory = None
+    if M:
+        memory = tensors["memory"].to(dev) if resume else policy.initial_memory(N, dev)
 
     def snapshot() -> tuple[dict, dict]:
         """Everything the next iteration depends on, copied now (an iteration boundary)."""
@@ -149,6 +160,8 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
         tensors.update(pt), tensors.update(vt), tensors.update(et)
         tensors["torch_generator"] = gen.get_state()
         tensors["episode_len"] = torch.from_numpy(episode_len.copy())
+        if M:
+            tensors["memory"] = cpu_copy(memory)
         saved = {**meta, "format": CHECKPOINT_FORMAT, "iteration": iteration, "samples": samples,
                  "config": dataclasses.asdict(cfg), "policy_opt": pm, "value_opt": vm, "env": em}
         if dev.type != "cpu":  # absent: a CPU generator's state (every run before the learner moved)
@@ -186,7 +199,8 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
             # --- collect T steps of N environments with the current policy ----------------
             b_s = torch.zeros(T, N, env.state_size, device=dev)
             b_g = torch.zeros(T, N, env.goal_size, device=dev)
-            b_a = torch.zeros(T, N, env.action_size, device=dev)
+            b_a = torch.zeros(T, N, W, device=dev)
+            b_mem = torch.zeros(T, N, M, device=dev)
             b_noise = torch.zeros(T, N, Z, device=dev)
             b_logp, b_v, b_next_v, b_r = (torch.zeros(T, N, device=dev) for _ in range(4))
             b_term = torch.zeros(T, N, dtype=torch.bool, device=dev)
@@ -204,15 +218,19 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                 s, g = state_norm(raw_s[-1]), goal_norm(raw_g[-1])
                 with torch.inference_mode():
                     noise = torch.randn(N, Z, generator=gen, device=dev) if Z else None
-                    dist = policy(s, g, noise)
+                    dist = act(s, g, noise, memory)
                     action = dist.sample(gen)
                     b_logp[t] = dist.log_prob(action)
                 b_s[t], b_g[t], b_a[t] = s, g, action
                 if Z:
                     b_noise[t] = noise
-                state, goal, reward, terminated, truncated, info = env.step(action.cpu().numpy())
+                if M:
+                    b_mem[t] = memory
+                state, goal, reward, terminated, truncated, info = env.step(action[:, :env.action_size].cpu().numpy())
                 b_r[t] = on_learner(reward)
                 b_term[t], b_done[t] = on_learner(terminated), on_learner(terminated | truncated)
+                if M:
+                    memory = policy.next_memory(memory, action, b_done[t])
                 for k, v in reward_terms(info, N, diagnostic_names).items():
                     terms[k] = terms.get(k, 0.0) + float(np.mean(v)) / T
                 for k, v in diagnostic_values(info, diagnostic_names).items():
@@ -247,6 +265,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
             B = N * T
             f_s, f_g, f_a = b_s.reshape(B, -1), b_g.reshape(B, -1), b_a.reshape(B, -1)
             f_noise = b_noise.reshape(B, Z)
+            f_mem = b_mem.reshape(B, M)
             f_logp, f_adv, f_ret = b_logp.reshape(B), adv.reshape(B), ret.reshape(B)
             stats = dict.fromkeys(UPDATE_STATS, 0.0)
             n_mb = 0
@@ -256,7 +275,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                 perm = torch.randperm(B, generator=gen, device=dev)
                 for start in range(0, B, cfg.minibatch):
                     idx = perm[start:start + cfg.minibatch]
-                    dist = policy(f_s[idx], f_g[idx], f_noise[idx] if Z else None)
+                    dist = act(f_s[idx], f_g[idx], f_noise[idx] if Z else None, f_mem[idx])
                     logp = dist.log_prob(f_a[idx])
                     log_ratio = logp - f_logp[idx]
                     ratio = log_ratio.exp()
