@@ -16,7 +16,7 @@ from . import policies
 from .checkpoints import read_checkpoint_meta
 from .config import PPOConfig
 from .normalizers import RunningNorm
-from .ppo import run_ppo
+from .ppo import learner_device, physics_device, run_ppo
 from .primitive_set import MODELS, export_primitives
 from .run_folder import RunFolder
 
@@ -67,13 +67,16 @@ def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path
     of the pre-trained policy beside it; ``licence``: the terms its weights are under, for its
     manifest (weights inherit the terms of the motion they learnt from); ``init``: a primitive
     set to start from instead of fresh weights (``initial_model``; recorded in the checkpoint and
-    the manifest as ``initialised_from``). ``backend``/``device``: the env's physics
-    (``physics.BACKENDS``; the learner stays on the CPU). Returns the final metrics row plus paths."""
+    the manifest as ``initialised_from``). ``backend``: the env's physics
+    (``physics.BACKENDS``); ``device``: where the learner runs ("cpu", "cuda"; ``ppo.learner_device``)
+    and the warp backend's physics (the native backend's runs on the CPU). Returns the final
+    metrics row plus paths."""
     cfg = config.validate()
+    learner_device(device)  # a device torch cannot use is refused before the env is built
     run_folder = RunFolder(out_dir)
     task = task or tasks.pretraining_task(character)
     env = tasks.make(task, character, cfg.num_envs, cfg.seed, clips=clips, config=env_config, backend=backend,
-                     device=device)
+                     device=physics_device(backend, device))
     torch.manual_seed(cfg.seed)
     start = None
     if init is not None:
@@ -87,7 +90,7 @@ def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path
     run = run_ppo(env, policy, cfg, run_folder.path, state_norm=state_norm, goal_norm=goal_norm,
                   meta={"character": character, "task": task, "clips": [str(c) for c in clips],
                         "initialised_from": start},
-                  resume=resume, progress=progress, on_iteration=on_iteration)
+                  resume=resume, progress=progress, on_iteration=on_iteration, device=device)
     final = run["rows"][-1] if run["rows"] else {}
     info = {"character": character, "task": task, "policy": cfg.policy, "policy_options": cfg.policy_options,
             "state_size": env.state_size, "goal_size": env.goal_size, "action_size": env.action_size,

@@ -10,7 +10,7 @@ import re
 from pathlib import Path
 
 from motion import characters
-from primo.commands.arguments import parse_samples
+from primo.commands.arguments import add_training_device, parse_samples
 
 CLIP_SUFFIXES = (".json", ".txt", ".bvh", ".npz")
 
@@ -66,6 +66,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "Research Motion dataset)\"; default: none stated)")
     p.add_argument("--num-envs", type=int, help="parallel simulations (default: the preset's); batch = num_envs x steps_per_env")
     p.add_argument("--steps-per-env", type=int, help="steps per simulation per iteration (default: the preset's)")
+    add_training_device(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the final metrics as one JSON object")
     p.set_defaults(run=run_pretrain)
@@ -186,7 +187,7 @@ def run_pretrain(args) -> int:
     if args.licence is not None and not args.licence.strip():
         raise ValueError("--licence: empty (leave the flag out to state none)")
     result = pretrain(args.character, clips, config, args.out, resume=args.resume, progress=not args.no_progress,
-                      licence=args.licence, init=args.init)
+                      licence=args.licence, init=args.init, backend=args.backend, device=args.device)
     if args.json:
         print(json.dumps(result, default=str))
         return 0
