@@ -64,6 +64,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the terms the set's weights are under, written into its manifest's `licence` (weights "
                         "inherit the terms of the motion they were trained on: e.g. \"CC BY-NC 4.0 (Bandai Namco "
                         "Research Motion dataset)\"; default: none stated)")
+    p.add_argument("--primitive-clips", nargs="+", metavar="CLIP[,CLIP...]",
+                   help="a hierarchical preset's primitives: one comma-separated clip list per primitive (names of "
+                        "--clips files, with or without suffix, or paths), each primitive trained on its list alone "
+                        "for --budget samples into OUT/primitive_I/, then assembled into OUT/primitives/ (default: "
+                        "one primitive per clip of --clips)")
     p.add_argument("--num-envs", type=int, help="parallel simulations (default: the preset's); batch = num_envs x steps_per_env")
     p.add_argument("--steps-per-env", type=int, help="steps per simulation per iteration (default: the preset's)")
     add_training_device(p)
@@ -186,6 +191,10 @@ def run_pretrain(args) -> int:
     clips = clip_files(args.clips) if args.clips else []
     if args.licence is not None and not args.licence.strip():
         raise ValueError("--licence: empty (leave the flag out to state none)")
+    if config.policy == "hierarchical":
+        return pretrain_hierarchical_command(args, config, clips)
+    if args.primitive_clips:
+        raise ValueError(f"--primitive-clips: for a hierarchical preset; {args.preset} trains {config.policy}")
     result = pretrain(args.character, clips, config, args.out, resume=args.resume, progress=not args.no_progress,
                       licence=args.licence, init=args.init, backend=args.backend, device=args.device)
     if args.json:
@@ -195,4 +204,25 @@ def run_pretrain(args) -> int:
           f"reward/step {result.get('reward', float('nan')):.3f}, episode length {result.get('episode_length', float('nan')):.1f}")
     if result.get("primitives"):
         print(f"  primitive set: {result['primitives']}")
+    return 0
+
+
+def pretrain_hierarchical_command(args, config, clips) -> int:
+    """``primo pretrain`` of a hierarchical preset: one primitive per clip list, then the set."""
+    from imitation.learning.hierarchical import pretrain_hierarchical, primitive_clips
+    if args.init is not None:
+        raise ValueError("--init: a hierarchical model's primitives are each trained afresh on their clip list")
+    result = pretrain_hierarchical(args.character, primitive_clips(clips, args.primitive_clips), config, args.out,
+                                   resume=args.resume, progress=not args.no_progress, backend=args.backend,
+                                   device=args.device, licence=args.licence)
+    if args.json:
+        print(json.dumps(result, default=str))
+        return 0
+    for i, r in enumerate(result["primitives"]):
+        names = ", ".join(Path(c).name for c in r["clips"])
+        print(f"primitive {i} ({names}): {r['samples']} samples, reward/step "
+              f"{r['final_metrics'].get('reward', float('nan')):.3f}")
+    print(f"trained {result['samples']} environment steps into {args.out}")
+    if result["set"]:
+        print(f"  primitive set: {result['set']}")
     return 0
