@@ -24,6 +24,7 @@ POLICIES: dict[str, str] = {
     "moe": "imitation.learning.policies:MOEPolicy",
     "latent": "imitation.learning.policies:LatentPolicy",
     "hierarchical": "imitation.learning.policies:HierarchicalPolicy",
+    "option_critic": "imitation.learning.policies:OptionCriticPolicy",
 }
 
 

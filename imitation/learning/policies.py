@@ -15,6 +15,8 @@ function V(s, g) (parameters ``value_net*``, a (1024, 512) ReLU MLP on (s, g) in
   latent, KL-regularised to N(0, I), and a policy pi(a | s, w), reparameterised (E.7).
 - ``hierarchical``: k state-only Scratch-sized primitives, each pre-trained on one clip, and a
   softmax gating w(s, g) whose choice of one primitive is held for a walk cycle (E.4).
+- ``option_critic``: k options (intra-option Gaussians and terminations on the state), an
+  epsilon-greedy policy over options on Q_Omega(s, g, w), trained by Bacon et al.'s updates (E.5).
 
 The PPO loop's contract, the same for every model: ``policy(state, goal, noise=None)`` returns a
 distribution with ``mean`` (the deterministic action), ``log_prob``, ``entropy``, ``sample`` and
@@ -391,6 +393,74 @@ class HierarchicalPolicy(HeldChoiceModel, nn.Module):
 
     def value(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         return self.value_net(torch.cat([state, goal], dim=-1)).squeeze(-1)
+
+
+class OptionCriticPolicy(HeldChoiceModel, nn.Module):
+    """The paper's option-critic (E.5, after Bacon et al., for continuous actions), k options.
+    Options (``primitive_*``, the state only): a (1024, 512) ReLU trunk on the state (our choice:
+    the supplement gives no sizes; MOE's primitives'), per option linear heads for the intra-option
+    Gaussian pi_w(a | s) (mean and log std) and the termination beta_w(s) (a sigmoid). The policy
+    over options: epsilon-greedy on Q_Omega(s, g, w) (``gate_q``, (1024, 512) ReLU on (s, g), k
+    outputs; epsilon 0.05 is ours). An option acts until its termination fires (``held_choice``).
+    Trained by ``option_critic``'s losses (``rollout_loss``), not PPO's: Q_Omega is the critic
+    (``critic_prefixes``: its step size is the value step size, Table 9's Q_Omega 1e-2); V(s, g)
+    is max_w Q_Omega. Transfer trains a new Q_Omega over the fixed options."""
+
+    critic_prefixes = ("gate_q",)
+
+    def __init__(self, state_size: int, goal_size: int, action_size: int, k: int = 8,
+                 termination_cost: float = 0.01, epsilon: float = 0.05, log_std_init: float = -1.0):
+        super().__init__()
+        if not 0.0 <= epsilon <= 1.0:
+            raise ValueError(f"epsilon must be in [0, 1], got {epsilon}")
+        self.k, self.action_size = k, action_size
+        self.termination_cost, self.epsilon = float(termination_cost), float(epsilon)
+        self.primitive_trunk = mlp([state_size, 1024, 512])
+        self.primitive_heads = nn.Parameter(torch.empty(k, 512, 2 * action_size))
+        self.primitive_heads_bias = nn.Parameter(torch.zeros(k, 2 * action_size))
+        self.primitive_term = nn.Parameter(torch.empty(k, 512))
+        self.primitive_term_bias = nn.Parameter(torch.zeros(k))
+        for i in range(k):
+            nn.init.kaiming_uniform_(self.primitive_heads.data[i].T, a=5 ** 0.5)
+        nn.init.kaiming_uniform_(self.primitive_term.data, a=5 ** 0.5)
+        self.primitive_heads.data.mul_(0.01)  # start near zero mean
+        self.primitive_heads_bias.data[:, action_size:] = log_std_init
+        self.gate_q = nn.Sequential(mlp([state_size + goal_size, 1024, 512]), nn.Linear(512, k))
+
+    def options(self, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Means and standard deviations (B, k, A) of the intra-option policies and the
+        terminations beta (B, k) in (0, 1): functions of the state only."""
+        h = self.primitive_trunk(state)
+        out = torch.einsum("bi,kio->bko", h, self.primitive_heads) + self.primitive_heads_bias
+        mean, log_std = out[..., :self.action_size], out[..., self.action_size:]
+        beta = torch.sigmoid(h @ self.primitive_term.T + self.primitive_term_bias)
+        return mean, torch.exp(log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)), beta
+
+    def q(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Q_Omega(s, g, w) (B, k)."""
+        return self.gate_q(torch.cat([state, goal], dim=-1))
+
+    def forward(self, state: torch.Tensor, goal: torch.Tensor, noise=None,
+                memory: torch.Tensor | None = None) -> HeldChoiceDistribution:
+        """This step's distribution given the held option ``memory`` (B, 2) (None: an episode's
+        start): the held option ends with probability beta_w(s), a new one is epsilon-greedy on
+        Q_Omega."""
+        if memory is None:
+            memory = self.initial_memory(state.shape[0], state.device)
+        held = memory[:, 0].long()
+        means, stds, beta = self.options(state)
+        end = torch.where(held < 0, torch.ones_like(beta[:, 0]), beta.gather(1, held.clamp(min=0).unsqueeze(-1))[:, 0])
+        greedy = nn.functional.one_hot(self.q(state, goal).argmax(dim=-1), self.k).to(state.dtype)
+        log_w = torch.log(self.epsilon / self.k + (1.0 - self.epsilon) * greedy)
+        return HeldChoiceDistribution(log_w, end, held, means, stds)
+
+    def value(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return self.q(state, goal).max(dim=-1).values
+
+    def rollout_loss(self, batch: dict, gamma: float):
+        """Bacon et al.'s losses of a minibatch (``option_critic.option_critic_losses``)."""
+        from .option_critic import option_critic_losses
+        return option_critic_losses(self, batch, gamma)
 
 
 def build(name: str, state_size: int, goal_size: int, action_size: int, **options) -> nn.Module:

@@ -105,13 +105,20 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
     def act(s, g, noise, mem):
         return policy(s, g, noise, mem) if M else policy(s, g, noise)
     update_threads = torch.get_num_threads()
-    value_params = [p for n, p in policy.named_parameters() if n.startswith("value_net") and p.requires_grad]
-    policy_params = [p for n, p in policy.named_parameters() if not n.startswith("value_net") and p.requires_grad]
+    # The critic's parameters take the value step size: V(s, g)'s, or a model's own critic (the
+    # option-critic's Q_Omega). A model with ``rollout_loss`` has its own update instead of PPO's
+    # (option_critic: Bacon et al.'s), called on minibatches that also hold each step's reward,
+    # fall and next observation.
+    critic = getattr(policy, "critic_prefixes", ("value_net",))
+    own_loss = getattr(policy, "rollout_loss", None)
+    value_params = [p for n, p in policy.named_parameters() if n.startswith(critic) and p.requires_grad]
+    policy_params = [p for n, p in policy.named_parameters() if not n.startswith(critic) and p.requires_grad]
 
     def make_opt(params, lr):
+        groups = [{"params": params}]   # a group, so that a model with nothing to train on one side may be empty
         if cfg.optimizer == "sgd":
-            return torch.optim.SGD(params, lr=lr, momentum=cfg.momentum)
-        return torch.optim.Adam(params, lr=lr, eps=1e-5)
+            return torch.optim.SGD(groups, lr=lr, momentum=cfg.momentum)
+        return torch.optim.Adam(groups, lr=lr, eps=1e-5)
 
     policy_opt, value_opt = make_opt(policy_params, cfg.policy_lr), make_opt(value_params, cfg.value_lr)
     gen = torch.Generator(device=dev).manual_seed(cfg.seed)
@@ -256,6 +263,14 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                     envs = np.concatenate([f[1] for f in finals])
                     b_next_v[on_learner(steps), on_learner(envs)] = final_v
             adv, ret = gae(b_r, b_v, b_next_v, b_term, b_done, cfg.gamma, cfg.lam)
+            if own_loss is not None:   # each step's next observation: the one after it, or its episode's final one
+                b_next_s, b_next_g = torch.empty_like(b_s), torch.empty_like(b_g)
+                b_next_s[:-1], b_next_g[:-1] = b_s[1:], b_g[1:]
+                b_next_s[-1], b_next_g[-1] = obs(state, goal)
+                if finals:
+                    final_s, final_g = obs(np.concatenate([f[2] for f in finals]), np.concatenate([f[3] for f in finals]))
+                    b_next_s[on_learner(steps), on_learner(envs)] = final_s
+                    b_next_g[on_learner(steps), on_learner(envs)] = final_g
             if update_state_norm:
                 state_norm.update(torch.stack(raw_s))
             goal_norm.update(torch.stack(raw_g))
@@ -275,17 +290,27 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                 perm = torch.randperm(B, generator=gen, device=dev)
                 for start in range(0, B, cfg.minibatch):
                     idx = perm[start:start + cfg.minibatch]
-                    dist = act(f_s[idx], f_g[idx], f_noise[idx] if Z else None, f_mem[idx])
-                    logp = dist.log_prob(f_a[idx])
-                    log_ratio = logp - f_logp[idx]
-                    ratio = log_ratio.exp()
-                    a = f_adv[idx]
-                    if cfg.normalize_advantages and len(idx) > 1:
-                        a = (a - a.mean()) / (a.std() + 1e-8)
-                    pg_loss = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * a).mean()
-                    entropy = dist.entropy().mean()
-                    v_loss = 0.5 * ((policy.value(f_s[idx], f_g[idx]) - f_ret[idx]) ** 2).mean()
-                    loss = pg_loss - cfg.entropy_coef * entropy + v_loss + dist.penalty
+                    if own_loss is not None:
+                        pg_loss, v_loss, entropy = own_loss({
+                            "state": f_s[idx], "goal": f_g[idx], "sample": f_a[idx], "memory": f_mem[idx],
+                            "reward": b_r.reshape(B)[idx], "terminated": b_term.reshape(B)[idx],
+                            "next_state": b_next_s.reshape(B, -1)[idx], "next_goal": b_next_g.reshape(B, -1)[idx]},
+                            cfg.gamma)
+                        log_ratio = torch.zeros((), device=dev)   # no likelihood ratio: not PPO
+                        ratio, penalty = log_ratio.exp(), 0.0
+                    else:
+                        dist = act(f_s[idx], f_g[idx], f_noise[idx] if Z else None, f_mem[idx])
+                        logp = dist.log_prob(f_a[idx])
+                        log_ratio = logp - f_logp[idx]
+                        ratio = log_ratio.exp()
+                        a = f_adv[idx]
+                        if cfg.normalize_advantages and len(idx) > 1:
+                            a = (a - a.mean()) / (a.std() + 1e-8)
+                        pg_loss = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * a).mean()
+                        entropy = dist.entropy().mean()
+                        v_loss = 0.5 * ((policy.value(f_s[idx], f_g[idx]) - f_ret[idx]) ** 2).mean()
+                        penalty = dist.penalty
+                    loss = pg_loss - cfg.entropy_coef * entropy + v_loss + penalty
                     if not torch.isfinite(loss):
                         raise FloatingPointError(
                             f"training diverged at iteration {iteration + 1} (non-finite loss); {out} keeps the "

@@ -33,7 +33,7 @@ FORMAT_VERSION = 1
 WEIGHTS, MANIFEST, PRETRAIN_GATING = "primitives.safetensors", "manifest.json", "pretrain_gating.safetensors"
 BUNDLED = Path(__file__).resolve().parent.parent / "primitive_sets"
 #: The models that pre-train a primitive set (``policies``' names).
-MODELS = ("mcp", "moe", "latent", "finetune", "hierarchical")
+MODELS = ("mcp", "moe", "latent", "finetune", "hierarchical", "option_critic")
 
 
 def model_of(manifest: dict) -> tuple[str, dict]:
@@ -66,6 +66,8 @@ def primitive_shapes(manifest: dict) -> dict[str, tuple]:
         return {"primitive_trunk.0.weight": (1024, S), "primitive_heads": (k, 512, 2 * A)}
     if name == "hierarchical":
         return {"primitive_w0": (k, S, 1024), "primitive_w2": (k, 512, A), "primitive_in_scale": (k, S)}
+    if name == "option_critic":
+        return {"primitive_trunk.0.weight": (1024, S), "primitive_heads": (k, 512, 2 * A), "primitive_term": (k, 512)}
     if name == "latent":
         return {"primitive_policy.0.0.weight": (1024, S + options.get("latent_size", 8)),
                 "primitive_policy.1.weight": (A, 512)}
@@ -167,7 +169,7 @@ def read_manifest(path: str | Path) -> dict:
     if not isinstance(manifest.get("licence"), (str, type(None))):
         raise ValueError(f"{manifest_path}: field 'licence' is not a string (or null: none stated)")
     needed = [("character", str), ("state_size", int), ("action_size", int)]
-    needed += [("k", int)] if model in ("mcp", "moe", "hierarchical") else []
+    needed += [("k", int)] if model in ("mcp", "moe", "hierarchical", "option_critic") else []
     needed += [("goal_size", int)] if model == "finetune" else []
     for name, kind in needed:
         if not isinstance(manifest.get(name), kind) or isinstance(manifest.get(name), bool):
