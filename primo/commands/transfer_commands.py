@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "transfer", help="train a transfer task over a pre-trained primitive set, then evaluate it",
         description="Train a fresh gating network (with mode gating+primitives the primitives too) for a transfer "
-                    "task over a pre-trained primitive set of any model (mcp, moe, latent, finetune; or Scratch on "
+                    "task over a pre-trained primitive set of any model (mcp, moe, latent, finetune, hierarchical, option_critic; or Scratch on "
                     "the task itself, --from scratch:CHARACTER), with PPO, for "
                     "--budget environment steps into --out: OUT/metrics.csv, OUT/learning_curve.png, "
                     "OUT/tensorboard/, OUT/checkpoint.safetensors (exact resume) and the artifact OUT/gating/. "
