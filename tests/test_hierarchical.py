@@ -185,3 +185,48 @@ def test_transfer_trains_the_gating_over_bit_identical_primitives(hierarchical_s
     report = evaluate_gating(tmp_path / "gating", episodes=2, num_envs=2)
     assert 0.0 <= report["mean_reward_per_step"] <= 1.0
     json.dumps(report)
+
+
+def test_primo_transfer_and_compare_take_a_hierarchical_set(hierarchical_set, capsys, tmp_path):
+    """The CLI end to end over the set's pretrain run folder: a one-row grid (heading, one seed),
+    Table 2's hierarchical column with the paper's figure beside ours."""
+    from primo import cli
+    out, _, _ = hierarchical_set
+    tiny = [x for k, v in TINY.items() if k != "checkpoint_every" for x in ("--override", f"{k}={v}")]
+    capsys.readouterr()
+    code = cli.main([str(a) for a in ["compare", "--tasks", "heading", "--sets", out, "--seeds", "0", "--budget", "64",
+                                      "--out", tmp_path / "cmp", "--no-progress", *tiny, "--episodes", "2",
+                                      "--eval-envs", "2"]])
+    assert code == 0, capsys.readouterr().err
+    rows = (tmp_path / "cmp" / "table2.csv").read_text().splitlines()
+    assert len(rows) == 2 and rows[1].split(",")[:2] + rows[1].split(",")[3:5] == ["heading", "humanoid", "hierarchical", "3"]
+    table = (tmp_path / "cmp" / "table2.md").read_text()
+    assert "0.681 ± 0.006" in table   # the paper's hierarchical heading (humanoid)
+
+
+def test_the_service_takes_hierarchical_and_option_critic_sets(hierarchical_set, tmp_path):
+    import warnings
+
+    from service_helpers import set_archive
+
+    from service.app import create_app
+    from service.config import Settings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # starlette's note on httpx versions
+        from fastapi.testclient import TestClient
+    out, _, _ = hierarchical_set
+    torch.manual_seed(0)
+    option_critic = build("option_critic", 196, 392, 28, k=8)   # a set of the humanoid's sizes, untrained
+    psets.export_primitives(option_critic, None, {"character": "humanoid", "task": "imitation",
+                            "policy": "option_critic", "policy_options": {"k": 8, "termination_cost": 0.01},
+                            "state_size": 196, "goal_size": 392, "action_size": 28, "clips": [], "budget": 0},
+                            tmp_path / "oc")
+    with TestClient(create_app(Settings(data_dir=tmp_path / "data", workers=0))) as client:
+        for folder, model, k in ((out / "primitives", "hierarchical", 3), (tmp_path / "oc", "option_critic", 8)):
+            r = client.post("/v1/primitive-sets", content=set_archive(folder), headers={"Content-Type": "application/gzip"})
+            assert r.status_code == 201, r.text
+            shown = client.get(f"/v1/primitive-sets/{r.json()['id']}").json()
+            assert (shown["model"], shown["k"]) == (model, k)
+            r = client.post("/v1/jobs", json={"task": "heading", "primitive_set": shown["id"], "budget": 1000,
+                                              "mode": "gating", "overrides": {"num_envs": 8}})
+            assert r.status_code == 201, r.text
