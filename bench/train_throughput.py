@@ -6,8 +6,12 @@ whose update costs four times as much) on the bundled
 humanoid corpus for a few iterations and splits each iteration's wall time into physics
 (``Simulation.step``: MuJoCo's batched substeps), the rest of the environment step (features,
 reward, resets), policy inference and buffering (the rest of collection), and the PPO update.
-In the same run it times raw ``Batch.step`` of the same model, substeps and N (the physics
-limit) and prints training samples/s as a ratio to it.
+In the same run it times the raw physics of the same model, substeps and N (the physics limit):
+``Batch.step`` for ``--backend native``, MuJoCo Warp's own stepping of the same worlds
+(``WarpSimulation.advance``: captured graphs on CUDA, no host copies) for ``--backend warp``,
+and prints training samples/s as a ratio to it. ``--device cuda`` puts the learner (policy,
+update) on the GPU, and with ``--backend warp`` the physics too; the native backend's physics
+stays on the CPU's threads. ``--num-envs``/``--steps-per-env`` override the preset's.
 
 It also counts the network's floating-point operations per iteration (torch's FlopCounterMode:
 the rollout's policy and value passes, the update's forward and backward) and times this CPU's
@@ -20,6 +24,7 @@ Target: >= 3,000 samples/s on a 2-core machine (DeepMimic's README: about 60 mil
 day with 16 workers, about 700 samples/s).
 
 Run from the repository root:  .venv/bin/python bench/train_throughput.py [--iterations N] [--json]
+On a GPU machine:  .venv/bin/python bench/train_throughput.py --backend warp --device cuda --num-envs 4096
 """
 import argparse
 import csv
@@ -42,6 +47,7 @@ from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
 
 import imitation.envs.imitation_env as imitation_env  # noqa: E402
 import imitation.envs.sim as sim_module  # noqa: E402
+from imitation.envs.physics import DEVICES  # noqa: E402
 from imitation.learning import policies  # noqa: E402
 from imitation.learning.config import preset_from_argument  # noqa: E402
 from imitation.learning.pretrain import pretrain  # noqa: E402
@@ -87,6 +93,20 @@ def raw_physics(model: mujoco.MjModel, n: int, substeps: int, steps: int, thread
             sims.step(nstep=substeps, stage=mujoco.mjtStage.mjSTAGE_VEL)
         except batch.SimulationError:
             pass
+    return n * steps / (time.perf_counter() - t)
+
+
+def raw_warp_physics(n: int, device: str, steps: int, physics_hz: float, control_hz: float) -> float:
+    """Control steps x worlds per second of MuJoCo Warp stepping the humanoid's worlds on
+    ``device`` from standing at fixed random targets, without host copies per step."""
+    from imitation.envs.warp_sim import WarpSimulation
+    sim = WarpSimulation("humanoid", n, physics_hz, control_hz, device=device)
+    lo, hi = sim.model.actuator_ctrlrange[:, 0], sim.model.actuator_ctrlrange[:, 1]
+    targets = np.random.default_rng(0).uniform(lo, hi, size=(n, sim.model.nu)) * 0.3
+    sim.step(targets)
+    sim.advance(2)  # on CUDA: the graph's capture
+    t = time.perf_counter()
+    sim.advance(steps)
     return n * steps / (time.perf_counter() - t)
 
 
@@ -140,6 +160,12 @@ def main() -> int:
     p.add_argument("--torch-threads", type=positive_int, default=None,
                    help="torch threads of the value pass and the update (default torch's own: one per core); "
                         "the rollout's inference always runs on one")
+    p.add_argument("--backend", choices=("native", "warp"), default="native",
+                   help="physics backend (default native: MuJoCo's batch on the CPU)")
+    p.add_argument("--device", choices=DEVICES, default="cpu",
+                   help="the learner's device, and the warp backend's physics' (default cpu)")
+    p.add_argument("--num-envs", type=positive_int, help="simulations (default: the preset's)")
+    p.add_argument("--steps-per-env", type=positive_int, help="steps per simulation per iteration (default: the preset's)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args()
     if args.torch_threads:
@@ -147,14 +173,27 @@ def main() -> int:
     load_at_start = load_average()
     cfg = preset_from_argument(args.preset)
     total = args.warmup + args.iterations
+    sizes = {k: v for k, v in (("num_envs", args.num_envs), ("steps_per_env", args.steps_per_env)) if v}
+    cfg = type(cfg)(**{**cfg.__dict__, **sizes})
     cfg = type(cfg)(**{**cfg.__dict__, "budget": total * cfg.batch_size, "checkpoint_every": 10 ** 10})
-    physics = Timer(sim_module.Simulation, "step")
+    if args.backend == "warp":
+        from imitation.envs.warp_sim import WarpSimulation
+        physics = Timer(WarpSimulation, "step")
+    else:
+        physics = Timer(sim_module.Simulation, "step")
     env_step = Timer(imitation_env.ImitationEnv, "step")
     try:
         with tempfile.TemporaryDirectory() as out:
             start = time.perf_counter()
             ends: list[float] = []  # when each iteration's logging and snapshot were done
-            pretrain("humanoid", CORPUS, cfg, out, progress=False, on_iteration=lambda row: ends.append(time.perf_counter()))
+
+            def on_iteration(row):
+                ends.append(time.perf_counter())
+                if len(ends) == args.warmup:  # the timers count the timed iterations only
+                    physics.seconds = env_step.seconds = 0.0
+
+            pretrain("humanoid", CORPUS, cfg, out, progress=False, on_iteration=on_iteration, backend=args.backend,
+                     device=args.device)
             wall = time.perf_counter() - start
             rows = list(csv.DictReader(open(RunFolder(out).metrics)))
     finally:
@@ -164,12 +203,14 @@ def main() -> int:
     B = cfg.batch_size
     total_s = sum(B / float(r["samples_per_s"]) for r in timed)
     collect_s = sum(B / float(r["collect_samples_per_s"]) for r in timed)
-    # The timers ran over every iteration, warm-up included: scale them to the timed ones.
-    share = total_s / sum(B / float(r["samples_per_s"]) for r in rows)
-    physics_s, env_s = physics.seconds * share, env_step.seconds * share
+    # The timers count from the end of the warm-up (a warp run's first steps load its kernels).
+    physics_s, env_s = physics.seconds, env_step.seconds
     samples = B * len(timed)
     env = imitation_env.ImitationEnv("humanoid", CORPUS[:1], num_envs=cfg.num_envs, seed=0)
-    raw = raw_physics(env.sim.model, cfg.num_envs, env.sim.substeps, 60, args.threads)
+    if args.backend == "warp":
+        raw = raw_warp_physics(cfg.num_envs, args.device, 60, env.sim.physics_hz, env.sim.control_hz)
+    else:
+        raw = raw_physics(env.sim.model, cfg.num_envs, env.sim.substeps, 60, args.threads)
     iters = len(timed)
     split = {"physics": physics_s / iters, "env_rest": (env_s - physics_s) / iters,
              "inference_and_buffers": (collect_s - env_s) / iters, "update": (total_s - collect_s) / iters}
@@ -188,7 +229,9 @@ def main() -> int:
     rates = {threads: matmul_gflops(threads) for threads in sorted({1, update_threads})}
     floor_s = flops["inference"] / 1e9 / rates[1] + flops["update"] / 1e9 / rates[update_threads]
     result = {
-        "machine": {**machine_info("mujoco", "torch"), "load_average_1min_at_start": load_at_start},
+        "machine": {**machine_info("mujoco", "torch"), "load_average_1min_at_start": load_at_start,
+                    "gpu": torch.cuda.get_device_name() if args.device == "cuda" else None},
+        "backend": args.backend, "device": args.device,
         "torch_threads": {"rollout_inference": 1, "value_pass_and_update": update_threads,
                           "interop": torch.get_num_interop_threads()},
         "preset": args.preset, "num_envs": cfg.num_envs, "batch": B, "iterations": iters,
@@ -212,7 +255,10 @@ def main() -> int:
     print(f"torch threads: rollout inference {th['rollout_inference']}, value pass and update "
           f"{th['value_pass_and_update']}, interop {th['interop']}")
     print(f"humanoid, MCP k=8, preset {args.preset}: {cfg.num_envs} envs x {cfg.steps_per_env} steps = {B} samples "
-          f"per iteration, {iters} timed iterations after {args.warmup} warm-up")
+          f"per iteration, {iters} timed iterations after {args.warmup} warm-up; backend {args.backend}, learner on "
+          f"{args.device}{' (' + m['gpu'] + ')' if m['gpu'] else ''}")
+    if args.device != "cpu":
+        print("  (the network's GFLOP figures below are this CPU's matrix rates, not the GPU's)")
     per = sum(split.values())
     gflop, achieved = result["network_gflop_per_iteration"], result["network_gflops_achieved"]
     for k, v in split.items():
@@ -225,7 +271,8 @@ def main() -> int:
           f"({split['physics'] * 1000:.0f} ms) at most {result['max_samples_per_s_network_and_physics']:,.0f} samples/s "
           "were the rest free")
     print(f"training: {result['samples_per_s']:,.0f} samples/s (collection and update, as metrics.csv reports it), "
-          f"{result['end_to_end_samples_per_s']:,.0f} end to end; raw physics (Batch.step, same N and substeps): "
+          f"{result['end_to_end_samples_per_s']:,.0f} end to end; raw physics "
+          f"({'MuJoCo Warp' if args.backend == 'warp' else 'Batch.step'}, same N and substeps): "
           f"{raw:,.0f} samples/s; ratio {result['ratio_to_raw_physics']:.2f}")
     print(f"target >= {TARGET:,.0f} samples/s: {'PASS' if result['samples_per_s'] >= TARGET else 'FAIL'}")
     return 0

@@ -192,6 +192,17 @@ class WarpSimulation(BatchPhysics):
         self._pull()
         return self._failed()
 
+    def advance(self, calls: int) -> None:
+        """``calls`` control steps of every world at its controls, with the host copies of one
+        (at the end) instead of one per call and no failure checks: raw MuJoCo Warp physics, the
+        peer that benchmarks measure a task's stepping against. Waits for the device."""
+        self._push()
+        for _ in range(calls):
+            self._launch(self._stale)
+            self._stale = False
+        self._wp.synchronize_device(self.device)
+        self._pull()
+
     def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, forward: bool = True) -> StepErrors:
         """Put simulations ``ids`` (k,) in state (qpos (k, nq), qvel (k, nv)) and, with
         ``forward``, compute their kinematics (all worlds' stages at their state: the others'
