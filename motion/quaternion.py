@@ -43,8 +43,9 @@ def normalize(q: np.ndarray) -> np.ndarray:
 
 
 def canonical(q: np.ndarray) -> np.ndarray:
-    """The sign of ``q`` with w >= 0 (q and -q are the same rotation)."""
-    return np.where(q[..., :1] < 0.0, -q, q)
+    """The sign of ``q`` with w >= 0 (q and -q are the same rotation). Arithmetic only, so that
+    torch tensors (the env math on a device) take it too."""
+    return q * (1.0 - 2.0 * (q[..., :1] < 0.0))
 
 
 def angle(q: np.ndarray) -> np.ndarray:

@@ -5,6 +5,9 @@ linear velocity (3), angular velocity (3)]``, 1 + 13 B numbers, metres, m/s, rad
 in a frame turned by a heading (yaw about +z) and placed at a root's horizontal position:
 horizontal positions are relative to that root, heights relative to the bodies' own root
 (whose height above the ground is the first number).
+
+Written once against the array namespace (``arrays``): numpy arrays for the native backend,
+torch tensors on the warp backend's device give torch tensors there.
 """
 from __future__ import annotations
 
@@ -12,13 +15,15 @@ import numpy as np
 
 from motion import quaternion as quat
 
+from .arrays import copy, empty, namespace, zeros
+
 Z = np.array([0.0, 0.0, 1.0])
 
 
 def heading(q: np.ndarray) -> np.ndarray:
     """Yaw (...) radians of rotations q (..., 4): the direction the local +x axis faces."""
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return namespace(q).arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def yaw_quat(yaw: np.ndarray) -> np.ndarray:
@@ -32,8 +37,9 @@ def yaw_quat(yaw: np.ndarray) -> np.ndarray:
 def yaw_rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Vectors v turned about +z by ``yaw`` (n,): v (n, 3), or (..., n, M, 3) with any
     leading dimensions (one batched matrix product)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    rt = np.zeros((len(yaw), 3, 3))  # the transposed rotation: row vectors times it
+    xp = namespace(yaw)
+    c, s = xp.cos(yaw), xp.sin(yaw)
+    rt = zeros((len(yaw), 3, 3), like=v)  # the transposed rotation: row vectors times it
     rt[:, 0, 0], rt[:, 0, 1], rt[:, 1, 0], rt[:, 1, 1], rt[:, 2, 2] = c, s, -s, c, 1.0
     if v.ndim == 2:
         return (v[:, None, :] @ rt)[:, 0]
@@ -43,9 +49,10 @@ def yaw_rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
 def yaw_multiply(yaw: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Rotations q (..., n, B, 4) followed, in the world, by a turn about +z by ``yaw`` (n,):
     the product yaw_quat(yaw) * q."""
-    c, s = np.cos(0.5 * yaw)[:, None], np.sin(0.5 * yaw)[:, None]
+    xp = namespace(yaw)
+    c, s = xp.cos(0.5 * yaw)[:, None], xp.sin(0.5 * yaw)[:, None]
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    out = np.empty(q.shape)
+    out = empty(q.shape, like=q)
     out[..., 0] = c * w - s * z
     out[..., 1] = c * x - s * y
     out[..., 2] = c * y + s * x
@@ -60,10 +67,11 @@ def body_features(frame_pos: np.ndarray, frame_yaw: np.ndarray, vectors: np.ndar
     ``xquat`` (..., n, B, 4) world rotations. Leading dimensions are sets of bodies seen from
     the same frames (a state and its goals). The first number is the root's height."""
     B = xquat.shape[-2]
-    out = np.empty(xquat.shape[:-2] + (1 + 13 * B,))
+    out = empty(xquat.shape[:-2] + (1 + 13 * B,), like=xquat)
     out[..., 0] = vectors[..., 0, 2]
     vectors[..., :B, :2] -= frame_pos[:, None, :2]
-    vectors[..., :B, 2] -= vectors[..., :1, 2]  # heights relative to the root body
+    vectors[..., :B, 2] -= copy(vectors[..., :1, 2])  # heights relative to the root body (a copy: torch
+    # does not buffer an in-place operand that overlaps its target, as numpy does)
     turned = yaw_rotate(-frame_yaw, vectors)  # one rotation for positions and velocities
     per_body = out[..., 1:].reshape(xquat.shape[:-1] + (13,))
     per_body[..., 0:3] = turned[..., :B, :]
@@ -85,9 +93,10 @@ def placed_features(frame_pos: np.ndarray, frame_yaw: np.ndarray, vectors: np.nd
     turn = yaw - frame_yaw
     turned = yaw_rotate(turn, vectors)
     # R(-frame_yaw) (R(yaw) p + offset - frame_pos) = R(turn) p + R(-frame_yaw) (offset - frame_pos)
-    c, s = np.cos(frame_yaw), np.sin(frame_yaw)
+    xp = namespace(frame_yaw)
+    c, s = xp.cos(frame_yaw), xp.sin(frame_yaw)
     dx, dy = offset[:, 0] - frame_pos[:, 0], offset[:, 1] - frame_pos[:, 1]
-    out = np.empty(xquat.shape[:-2] + (1 + 13 * B,))
+    out = empty(xquat.shape[:-2] + (1 + 13 * B,), like=xquat)
     out[..., 0] = vectors[..., 0, 2]  # heights are unchanged by turns about +z and horizontal shifts
     per_body = out[..., 1:].reshape(xquat.shape[:-1] + (13,))
     per_body[..., 0] = turned[..., :B, 0] + (c * dx + s * dy)[:, None]
@@ -102,7 +111,8 @@ def placed_features(frame_pos: np.ndarray, frame_yaw: np.ndarray, vectors: np.nd
 def state_features(xpos: np.ndarray, xquat: np.ndarray, linvel: np.ndarray, angvel: np.ndarray) -> np.ndarray:
     """(N, 1 + 13 B) features of bodies (N, B, ...) in their own root's heading frame; body 0
     of the arrays is the root."""
-    return body_features(xpos[:, 0], heading(xquat[:, 0]), np.concatenate([xpos, linvel, angvel], axis=1), xquat)
+    vectors = namespace(xpos).concatenate([xpos, linvel, angvel], axis=1)
+    return body_features(xpos[:, 0], heading(xquat[:, 0]), vectors, xquat)
 
 
 def heading_frame(origin: np.ndarray, yaw: np.ndarray, positions: np.ndarray | None = None,
@@ -113,7 +123,7 @@ def heading_frame(origin: np.ndarray, yaw: np.ndarray, positions: np.ndarray | N
     removed, canonical (w >= 0). Each comes back in its shape, None where none was given."""
     out_p = out_v = out_q = None
     if positions is not None:
-        p = positions.copy()
+        p = copy(positions)
         p[..., :2] -= origin[:, None, :2]
         out_p = yaw_rotate(-yaw, p)
     if vectors is not None:

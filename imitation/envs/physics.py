@@ -16,6 +16,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from .arrays import copy
 from .tasks import load
 
 #: name -> "module:Class" of a class implementing ``PhysicsBackend``.
@@ -218,10 +219,11 @@ class BatchPhysics:
 def spatial_to_body_velocity(cvel: np.ndarray, xpos: np.ndarray, subtree_com: np.ndarray,
                              root_of_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(..., nbody, 3) linear velocity at each body origin and angular velocity, world frame,
-    from ``cvel`` (..., nbody, 6) taken at ``subtree_com`` of each body's tree root."""
-    ang = np.array(cvel[..., :3])  # a copy: bound batch fields are read-only views
+    from ``cvel`` (..., nbody, 6) taken at ``subtree_com`` of each body's tree root. numpy
+    arrays or torch tensors (``arrays``)."""
+    ang = copy(cvel[..., :3])  # a copy: bound batch fields are read-only views
     r = xpos - subtree_com[..., root_of_body, :]
-    lin = np.array(cvel[..., 3:])
+    lin = copy(cvel[..., 3:])
     # lin + ang x r, written out (np.cross costs more than the arithmetic on small arrays)
     wx, wy, wz = ang[..., 0], ang[..., 1], ang[..., 2]
     lin[..., 0] += wy * r[..., 2] - wz * r[..., 1]

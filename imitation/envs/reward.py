@@ -5,6 +5,7 @@ r_pose = exp(-k_pose sum_j angle(q^_j (-) q_j)^2) over the root's world rotation
 joint's local rotation; r_vel = exp(-k_vel ||dq^ - dq||^2) over the root's angular velocity and
 the hinge rates; r_end = exp(-k_end sum_e ||p^_e - p_e||^2) over end effectors relative to the
 root, in the root's heading frame; r_com = exp(-k_com ||p^_com - p_com||^2), world.
+Written once against the array namespace (``arrays``): numpy arrays or torch tensors alike.
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import numpy as np
 
 from motion import quaternion as quat
 
+from .arrays import namespace
 from .features import heading, yaw_rotate
 
 
@@ -32,8 +34,14 @@ class RewardConfig:
 def local_rotations(xquat: np.ndarray, parents: np.ndarray) -> np.ndarray:
     """(N, B, 4) each body's rotation in its parent's frame (the root's in the world), from
     world rotations (N, B, 4); ``parents`` (B,) index into the same bodies, -1 for the root."""
-    parent_q = np.where((parents < 0)[None, :, None], quat.IDENTITY, xquat[:, np.maximum(parents, 0)])
-    return quat.multiply(quat.conjugate(parent_q), xquat)
+    parent = xquat[:, np.maximum(parents, 0)]
+    # conj(parent) * q, the root's own world rotation (its product with the identity, exactly)
+    local = namespace(xquat).stack(quat.multiply_components(
+        (parent[..., 0], -parent[..., 1], -parent[..., 2], -parent[..., 3]),
+        (xquat[..., 0], xquat[..., 1], xquat[..., 2], xquat[..., 3])), axis=-1)
+    root = parents < 0
+    local[:, root] = xquat[:, root]
+    return local
 
 
 def relative_to_root(xpos: np.ndarray, root_quat: np.ndarray, bodies: np.ndarray) -> np.ndarray:
@@ -50,14 +58,15 @@ def imitation_reward(cfg: RewardConfig, sim: dict[str, np.ndarray], ref: dict[st
     Returns "reward", "pose", "vel", "end", "com"."""
     # The angle of the difference conj(q) q^ of unit quaternions from their 4D dot product (the
     # difference's w), without forming it: 2 atan2(sqrt(1 - d^2), |d|).
-    d = np.abs(np.einsum("nbi,nbi->nb", local_rotations(sim["xquat"], parents), ref["local"]))
-    pose_err = np.sum((2.0 * np.arctan2(np.sqrt(np.maximum(0.0, 1.0 - d * d)), d)) ** 2, axis=1)
-    vel_err = np.sum((ref["qvel"][:, vel_dofs] - sim["qvel"][:, vel_dofs]) ** 2, axis=1)
+    xp = namespace(sim["xquat"])
+    d = xp.abs(xp.einsum("nbi,nbi->nb", local_rotations(sim["xquat"], parents), ref["local"]))
+    pose_err = xp.sum((2.0 * xp.arctan2(xp.sqrt((1.0 - d * d).clip(min=0.0)), d)) ** 2, axis=1)
+    vel_err = xp.sum((ref["qvel"][:, vel_dofs] - sim["qvel"][:, vel_dofs]) ** 2, axis=1)
     ends = relative_to_root(sim["xpos"], sim["xquat"][:, 0], end_effectors)
-    end_err = np.sum(np.sum((ref["ends"] - ends) ** 2, axis=-1), axis=1)
-    com_err = np.sum((ref["com"] - sim["com"]) ** 2, axis=1)
-    terms = {"pose": np.exp(-cfg.k_pose * pose_err), "vel": np.exp(-cfg.k_vel * vel_err),
-             "end": np.exp(-cfg.k_end * end_err), "com": np.exp(-cfg.k_com * com_err)}
+    end_err = xp.sum(xp.sum((ref["ends"] - ends) ** 2, axis=-1), axis=1)
+    com_err = xp.sum((ref["com"] - sim["com"]) ** 2, axis=1)
+    terms = {"pose": xp.exp(-cfg.k_pose * pose_err), "vel": xp.exp(-cfg.k_vel * vel_err),
+             "end": xp.exp(-cfg.k_end * end_err), "com": xp.exp(-cfg.k_com * com_err)}
     terms["reward"] = (cfg.w_pose * terms["pose"] + cfg.w_vel * terms["vel"] + cfg.w_end * terms["end"]
                        + cfg.w_com * terms["com"])
     return terms
