@@ -12,7 +12,8 @@ deterministic, next to uniform random actions), cached in the run folder's ``eva
 and the start), checks each row trained one budget and no seed twice, and gives each cell's mean
 and sample standard deviation (ddof=1) over seeds of the evaluated reward per step in [0, 1];
 ``plot_curves`` draws the cells' learning curves (mean over seeds with a +-1 sample std band,
-x = environment steps), as the paper's Figure 9.
+x = environment steps), as the paper's Figure 9. ``k_sets`` pre-trains the MCP sets of the k
+ablation (k = 4, 8, 16, 32 primitives) that a grid then transfers.
 
 Imports neither torch nor MuJoCo itself (the functions that need them import them).
 """
@@ -280,6 +281,74 @@ def grid(tasks: list[str], sets: list[str], seeds: list[int], budget: int, out: 
     if not runs:
         raise ValueError(f"no run: no set is of a character the tasks ({', '.join(tasks)}) are defined for")
     return runs
+
+
+@dataclass(frozen=True)
+class KSet:
+    """One MCP set of the k ablation: its character, k, run folder (the set is its primitives/)
+    and the minutes its pre-training took (None when it was there)."""
+
+    character: str
+    k: int
+    folder: Path
+    minutes: float | None
+    config: dict
+
+
+def k_sets(characters: list[str], ks: list[int], budget: int, out: str | Path, clips: list, *,
+           preset: str | None = None, overrides: dict | None = None, seed: int = 0,
+           progress: bool = False) -> list[KSet]:
+    """The MCP sets the k ablation (Table 2's MCP with k = 4, 8, 16, 32 primitives) transfers:
+    for each character and k, MCP with k primitives pre-trained for ``budget`` samples on the
+    character's pre-training task (imitation of ``clips``: the biped takes the humanoid's; the
+    Ant's direction task takes none) into ``out/sets/mcp_kK_CHARACTER`` (its set is the run's
+    ``primitives/``), with ``preset`` (default the paper's ``mcp_CHARACTER``, Table 5), then
+    ``overrides`` (PPOConfig fields), k, budget and seed. A finished set is kept after checking it
+    is of this request (character, k, budget); an unfinished run continues from its checkpoint."""
+    import time
+
+    from imitation.envs import tasks as registry
+
+    from .config import load_preset, preset_names
+    from .pretrain import pretrain
+    from .primitive_set import MANIFEST, read_manifest
+    done = []
+    for character in characters:
+        if character not in registry.characters():
+            raise ValueError(f"unknown character {character!r}; known: {', '.join(registry.characters())}")
+        name = preset or f"mcp_{character}"
+        if name not in preset_names():
+            raise ValueError(f"no preset {name!r} for MCP on the {character} (--pretrain-preset)")
+        takes_clips = registry.get(registry.pretraining_task(character)).clips
+        if takes_clips and not clips:
+            raise ValueError(f"the {character} pre-trains by imitation: give its clips (--clips)")
+        fields = {f.name for f in dataclasses.fields(load_preset(name))}
+        for key in overrides or {}:
+            if key not in fields or key in ("policy", "policy_options", "budget", "seed"):
+                raise ValueError(f"--pretrain-override {key}: unknown or fixed setting")
+        for k in ks:
+            if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+                raise ValueError(f"k must be a whole number >= 1, got {k!r}")
+            base = load_preset(name)
+            config = dataclasses.replace(base, **(overrides or {}), policy="mcp",
+                                         policy_options={**base.policy_options, "k": k}, budget=budget,
+                                         seed=seed).validate()
+            folder = RunFolder(Path(out) / "sets" / f"mcp_k{k}_{character}")
+            minutes = None
+            if (folder.primitives / MANIFEST).is_file():
+                m = read_manifest(folder.primitives)
+                if (m["character"], m["k"], m["budget"]) != (character, k, budget):
+                    raise ValueError(f"{folder.path}: holds a set of the {m['character']}, k {m['k']}, budget "
+                                     f"{m['budget']:,}, not of the {character}, k {k}, budget {budget:,}")
+            else:
+                began = time.perf_counter()
+                result = pretrain(character, list(clips) if takes_clips else [], config, folder.path,
+                                  resume=folder.checkpoint.is_file(), progress=progress)
+                if result["stopped"]:
+                    raise ValueError(f"{folder.path}: pre-training stopped before its budget")
+                minutes = (time.perf_counter() - began) / 60
+            done.append(KSet(character, k, folder.path, minutes, dataclasses.asdict(config)))
+    return done
 
 
 def figures(report: dict) -> dict:

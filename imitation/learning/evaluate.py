@@ -9,6 +9,7 @@ any task's batch env.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from pathlib import Path
 from typing import Callable
@@ -103,6 +104,20 @@ def random_actor(action_size: int, seed: int) -> Actor:
     return lambda state, goal: rng.uniform(-1.0, 1.0, (len(state), action_size))
 
 
+@contextlib.contextmanager
+def inference_threads():
+    """Torch on one thread while the env steps, as in the PPO loop's collection: its idle threads
+    spin-wait after each small product and take the cores from the physics (measured: an MCP
+    actor on 2 heading envs, 2 loaded cores, 21.6 ms a step on 2 threads, 2.7 ms on 1)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+@inference_threads()
 def evaluate(env, actor: Actor, episodes: int, record: bool = False) -> dict:
     """Play until ``episodes`` episodes have finished. Returns mean_reward_per_step,
     mean_episode_length (control steps), fall_rate, terms (each reward term per step),
@@ -145,6 +160,7 @@ def evaluate(env, actor: Actor, episodes: int, record: bool = False) -> dict:
     return out
 
 
+@inference_threads()
 def track_clips(env, actor: Actor) -> list[dict]:
     """Each clip of an ``ImitationEnv``'s corpus played once from its first frame by ``actor``
     (environment i plays clip i; the env needs num_envs == number of clips). Returns per clip:

@@ -99,6 +99,20 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a grid's hyperparameters (as for primo transfer; default fast_transfer)")
     p.add_argument("--override", type=key_value, action="append", default=[], metavar="KEY=VALUE",
                    help="a grid's PPO setting over the preset (repeatable)")
+    p.add_argument("--k", type=comma_list, metavar="K[,K...]",
+                   help="the k ablation: for each of --characters and each k, MCP with k primitives pre-trained "
+                        "at the grid's --budget (preset --pretrain-preset, default the paper's mcp_CHARACTER; seed 0) "
+                        "into OUT/sets/mcp_kK_CHARACTER, then added to the grid's sets (--sets then optional), "
+                        "e.g. 4,8,16,32")
+    p.add_argument("--characters", type=comma_list, metavar="C[,C...]",
+                   help="with --k: the characters to pre-train the sets for, e.g. humanoid,biped")
+    p.add_argument("--clips", nargs="+", type=Path, default=[], metavar="DIR|FILE",
+                   help="with --k: the pre-training corpus (as for primo pretrain; the biped takes the humanoid's, "
+                        "the ant none)")
+    p.add_argument("--pretrain-preset", metavar="NAME",
+                   help="with --k: the pre-training preset (default mcp_CHARACTER, the paper's Table 5)")
+    p.add_argument("--pretrain-override", type=key_value, action="append", default=[], metavar="KEY=VALUE",
+                   help="with --k: a PPO setting of the pre-training over its preset (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="a grid's training without progress bars")
     p.add_argument("--episodes", type=int, default=32, help="episodes per evaluation (default 32, the README's)")
     p.add_argument("--eval-envs", type=int, default=16,
@@ -252,11 +266,18 @@ def run_compare(args) -> int:
     if args.plot is not None and args.plot.suffix.lower() != ".png":
         raise ValueError(f"--plot {args.plot}: must be a .png file")
     grid_given = [f"--{f}" for f in GRID_FLAGS if getattr(args, f) is not None]
-    if args.runs and grid_given:
-        raise ValueError(f"give finished RUN_DIRs or a grid ({', '.join(grid_given)}), not both")
-    if not args.runs and len(grid_given) < len(GRID_FLAGS):
-        missing = [f"--{f}" for f in GRID_FLAGS if getattr(args, f) is None]
+    if args.runs and (grid_given or args.k):
+        raise ValueError(f"give finished RUN_DIRs or a grid ({', '.join(grid_given or ['--k'])}), not both")
+    needed = [f for f in GRID_FLAGS if not (f == "sets" and args.k)]   # the k ablation brings its own sets
+    if not args.runs and any(getattr(args, f) is None for f in needed):
+        missing = [f"--{f}" for f in needed if getattr(args, f) is None]
         raise ValueError("give finished RUN_DIRs, or a grid to train: " + ", ".join(missing) + " missing")
+    for flag, value in (("--characters", args.characters), ("--clips", args.clips),
+                        ("--pretrain-preset", args.pretrain_preset), ("--pretrain-override", args.pretrain_override)):
+        if value and not args.k:
+            raise ValueError(f"{flag}: for the k ablation (--k)")
+    if args.k and not args.characters:
+        raise ValueError("--k: give --characters, the characters to pre-train the sets for")
     say = (lambda run: None) if args.json else (
         lambda run: print(f"evaluating {run.path} ...", file=sys.stderr, flush=True))
     trained = []
@@ -294,7 +315,10 @@ def train_grid(args) -> list[dict]:
     if len(set(args.seeds)) < len(args.seeds):
         raise ValueError(f"--seeds: a seed given twice ({' '.join(map(str, args.seeds))})")
     preset, overrides = preset_and_overrides(args.preset, dict(args.override))
-    sets = [resolve_set(s) for s in args.sets]
+    sets = [resolve_set(s) for s in args.sets or []]
+    if args.k:
+        from imitation.learning.run_folder import RunFolder
+        sets += [str(RunFolder(p["folder"]).primitives) for p in pretrain_k_sets(args)]
     try:
         runs = comparison.grid(args.tasks, sets, args.seeds, args.budget, args.out, modes=tuple(args.modes),
                                start=args.start, preset=preset, overrides=overrides)
@@ -310,6 +334,28 @@ def train_grid(args) -> list[dict]:
             raise field_error(e) from None
         done.append({"folder": folder, "request": dataclasses.asdict(request), "minutes": minutes})
     return done
+
+
+def pretrain_k_sets(args) -> list[dict]:
+    """The k ablation's MCP sets (``comparison.k_sets``), pre-trained or kept; kept on ``args``
+    for the grid's manifest (each set's character, k, folder, config and minutes)."""
+    from imitation.learning import comparison
+    from primo.commands.train_commands import clip_files
+    try:
+        ks = [int(k) for k in args.k]
+    except ValueError:
+        raise ValueError(f"--k: whole numbers, e.g. 4,8,16,32; got {','.join(args.k)}") from None
+    if len(set(ks)) < len(ks) or min(ks) < 1:
+        raise ValueError(f"--k: each k once, at least 1; got {','.join(args.k)}")
+    if not args.json:
+        print(f"k ablation: MCP sets with k = {', '.join(map(str, ks))} for {', '.join(args.characters)}",
+              file=sys.stderr, flush=True)
+    sets = comparison.k_sets(args.characters, ks, args.budget, args.out, clip_files(args.clips) if args.clips else [],
+                             preset=args.pretrain_preset, overrides=dict(args.pretrain_override),
+                             progress=not (args.no_progress or args.json))
+    args.pretrained = [{"character": s.character, "k": s.k, "folder": str(s.folder), "config": s.config,
+                        "training_minutes": s.minutes} for s in sets]
+    return args.pretrained
 
 
 def transfer_command(trained: dict) -> str:
@@ -346,7 +392,8 @@ def write_grid_outputs(args, cells, spec, trained) -> None:
                                               "processor": platform.processor(), **software_versions()},
                 "evaluation": dataclasses.asdict(spec),
                 "runs": [{**t["request"], "folder": str(t["folder"]), "command": transfer_command(t),
-                          "training_minutes": t["minutes"]} for t in trained]}
+                          "training_minutes": t["minutes"]} for t in trained],
+                "pretrained": getattr(args, "pretrained", [])}
     atomic_write_text(out / "manifest.json", json.dumps(json_safe(manifest), indent=2) + "\n")
 
 
