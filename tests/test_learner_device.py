@@ -115,3 +115,60 @@ def test_other_models_train_on_cuda(tmp_path, model):
     cfg = dataclasses.replace(TINY, policy=model, policy_options={"k": 4} if model == "moe" else {}, budget=64)
     result = pretrain("ant", [], cfg, tmp_path, progress=False, device="cuda")
     assert result["samples"] == 64 and np.isfinite(result["reward"]) and result["primitives"]
+
+
+class TorchArrays:
+    """An env as one with ``torch_arrays`` would be (the warp backend's torch env logic): the
+    wrapped env's numpy arrays as torch tensors (sharing memory), torch actions taken."""
+
+    torch_arrays = True
+
+    def __init__(self, env):
+        self.env = env
+        for name in ("num_envs", "state_size", "goal_size", "action_size", "diagnostics", "device"):
+            setattr(self, name, getattr(env, name))
+
+    def reset(self, seed=None):
+        return tuple(map(torch.from_numpy, self.env.reset(seed=seed)))
+
+    def step(self, actions):
+        assert torch.is_tensor(actions) and actions.device.type == self.device
+        *out, info = self.env.step(actions.numpy())
+        info = {k: torch.from_numpy(v) if isinstance(v, np.ndarray) else v for k, v in info.items()}
+        return (*map(torch.from_numpy, out), info)
+
+    def snapshot(self):
+        return self.env.snapshot()
+
+    def restore(self, arrays, meta):
+        self.env.restore(arrays, meta)
+
+
+def test_the_loop_takes_an_env_of_torch_arrays_and_trains_exactly_as_on_numpy(tmp_path):
+    """The PPO loop on an env that gives and takes torch tensors (observations, rewards,
+    terminations, reward terms, finished episodes' ids and last observations) trains bit for bit
+    as on the same env's numpy arrays, and resumes exactly."""
+    from imitation.envs import tasks
+    from imitation.learning import policies
+    from imitation.learning.normalizers import RunningNorm
+    from imitation.learning.ppo import run_ppo
+
+    def run(out, torch_io: bool, cfg=TINY, resume=False):
+        short = dataclasses.replace(tasks.get("direction").default_config(), episode_seconds=0.2)  # 6 steps
+        env = tasks.make("direction", "ant", cfg.num_envs, cfg.seed, config=short)
+        torch.manual_seed(cfg.seed)
+        policy = policies.build(cfg.policy, env.state_size, env.goal_size, env.action_size, **cfg.policy_options)
+        norms = {k: RunningNorm(n, cfg.obs_clip) for k, n in (("state_norm", env.state_size),
+                                                              ("goal_norm", env.goal_size))}
+        return run_ppo(TorchArrays(env) if torch_io else env, policy, cfg, out, **norms,
+                       meta={"character": "ant", "task": "direction"}, resume=resume, progress=False)
+
+    numpy_run, torch_run = run(tmp_path / "numpy", False), run(tmp_path / "torch", True)
+    assert numpy_run["rows"][-1]["episodes"] > 0  # finished episodes crossed as tensors too
+    untimed = lambda rows: [{k: v for k, v in r.items() if not k.endswith("per_s")} for r in rows]  # noqa: E731
+    assert untimed(torch_run["rows"]) == untimed(numpy_run["rows"])
+    run(tmp_path / "resumed", True, dataclasses.replace(TINY, budget=64))
+    run(tmp_path / "resumed", True, resume=True)
+    a, b, c = (load_file(tmp_path / d / "checkpoint.safetensors") for d in ("numpy", "torch", "resumed"))
+    assert a.keys() == b.keys() == c.keys()
+    assert [k for k in a if not (torch.equal(a[k], b[k]) and torch.equal(a[k], c[k]))] == []

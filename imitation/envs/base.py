@@ -10,7 +10,9 @@ truncated (N,), info)`` with finished environments reset inside the step (their 
 observations in ``info["final_state"]``/``info["final_goal"]``, their ids in ``info["done"]``),
 each reward term (N,) in ``info`` and ``info["errors"]`` (per simulation messages: MuJoCo
 failures, non-finite actions and states); ``snapshot() -> (arrays, json)`` and
-``restore(arrays, json)`` for exact resume.
+``restore(arrays, json)`` for exact resume. An env whose ``torch_arrays`` is True takes and
+gives torch tensors on its ``device`` instead of numpy arrays (the PPO loop then keeps them on
+the device); every env here is numpy today.
 
 ``BatchEnv`` owns the physics (built by backend name, ``physics.make_physics``), the
 snapshots, ``reset``, and the checks of every step: non-finite actions (replaced by zeros),
@@ -52,6 +54,7 @@ class BatchEnv:
     """
 
     diagnostics: tuple[str, ...] = ()
+    torch_arrays = False
     _snapshot_fields: tuple[str, ...] = ("steps",)
 
     def _init_physics(self, character: str, num_envs: int, seed: int | None, physics_hz: float, control_hz: float,

@@ -28,10 +28,12 @@ def prefixed(tensors: dict, prefix: str) -> dict:
 
 
 def env_state(env, state: np.ndarray, goal: np.ndarray) -> tuple[dict, dict]:
-    """The environments' snapshot and current observations as checkpoint tensors and JSON."""
+    """The environments' snapshot and current observations (numpy arrays, or torch tensors of an
+    env with ``torch_arrays``) as checkpoint tensors and JSON."""
     arrays, meta = env.snapshot()
     arrays.update({"state": state, "goal": goal})
-    return {f"env.{k}": torch.from_numpy(np.array(v)) for k, v in arrays.items()}, meta
+    return {f"env.{k}": cpu_copy(v) if torch.is_tensor(v) else torch.from_numpy(np.array(v))
+            for k, v in arrays.items()}, meta
 
 
 def restore_env(env, tensors: dict, meta: dict) -> tuple[np.ndarray, np.ndarray]:

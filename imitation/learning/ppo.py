@@ -13,9 +13,11 @@ the last iteration boundary's checkpoint. Pre-training (``pretrain``) and transf
 
 The learner (policy, normalisers, rollout buffers, GAE, the update, the loop's generator) runs
 on ``device`` ("cpu" or "cuda", ``learner_device``); observations cross from the env to it and
-actions back as numpy arrays. Checkpoints hold CPU copies, so a run resumes or is evaluated on
-either device; exactly (bit for bit) on the device it was checkpointed on, since the generator's
-state is per device type (CPU: Mersenne Twister, CUDA: Philox) and so are the kernels' roundings.
+actions back as the env takes them: numpy arrays, or torch tensors on the env's device for an
+env with ``torch_arrays`` (``base.BatchEnv``). Checkpoints hold CPU copies, so a run resumes or
+is evaluated on either device; exactly (bit for bit) on the device it was checkpointed on, since
+the generator's state is per device type (CPU: Mersenne Twister, CUDA: Philox) and so are the
+kernels' roundings.
 """
 from __future__ import annotations
 
@@ -91,6 +93,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
         raise ValueError(f"{ckpt_path}: no checkpoint to resume")
 
     dev = learner_device(device)
+    torch_env = getattr(env, "torch_arrays", False)
     policy.to(dev), state_norm.to(dev), goal_norm.to(dev)
     N, T = cfg.num_envs, cfg.steps_per_env
     # A reparameterised model's noise (policies: the latent model's), drawn here and kept with
@@ -179,6 +182,14 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
         """An env's array on the learner's device (on the CPU, numpy's memory shared)."""
         return torch.as_tensor(x, device=dev)
 
+    def to_env(action: torch.Tensor):
+        """Actions as the env takes them: numpy on the host, or tensors on its device."""
+        return action.to(env.device) if torch_env else action.cpu().numpy()
+
+    def stacked(arrays: list) -> torch.Tensor:
+        """Observation rows of several steps (numpy or torch) as one tensor on the learner."""
+        return torch.cat([on_learner(a) for a in arrays])
+
     def obs(s, g) -> tuple[torch.Tensor, torch.Tensor]:
         return state_norm(on_learner(s)), goal_norm(on_learner(g))
 
@@ -233,18 +244,18 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                     b_noise[t] = noise
                 if M:
                     b_mem[t] = memory
-                state, goal, reward, terminated, truncated, info = env.step(action[:, :env.action_size].cpu().numpy())
+                state, goal, reward, terminated, truncated, info = env.step(to_env(action[:, :env.action_size]))
                 b_r[t] = on_learner(reward)
                 b_term[t], b_done[t] = on_learner(terminated), on_learner(terminated | truncated)
                 if M:
                     memory = policy.next_memory(memory, action, b_done[t])
                 for k, v in reward_terms(info, N, diagnostic_names).items():
-                    terms[k] = terms.get(k, 0.0) + float(np.mean(v)) / T
+                    terms[k] = terms.get(k, 0.0) + float(v.mean()) / T
                 for k, v in diagnostic_values(info, diagnostic_names).items():
-                    diagnostics[k] = diagnostics.get(k, 0.0) + float(np.mean(v)) / T
+                    diagnostics[k] = diagnostics.get(k, 0.0) + float(v.mean()) / T
                 episode_len += 1
                 if "done" in info and len(info["done"]):
-                    done = info["done"]
+                    done = info["done"].cpu().numpy() if torch.is_tensor(info["done"]) else info["done"]
                     finished_lengths += episode_len[done].tolist()
                     episode_len[done] = 0
                     finals.append((t, done, info["final_state"], info["final_goal"]))
@@ -257,8 +268,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                 b_next_v[:-1] = b_v[1:]
                 b_next_v[-1] = policy.value(*obs(state, goal))
                 if finals:
-                    final_v = policy.value(*obs(np.concatenate([f[2] for f in finals]),
-                                                np.concatenate([f[3] for f in finals])))
+                    final_v = policy.value(*obs(stacked([f[2] for f in finals]), stacked([f[3] for f in finals])))
                     steps = np.concatenate([np.full(len(f[1]), f[0]) for f in finals])
                     envs = np.concatenate([f[1] for f in finals])
                     b_next_v[on_learner(steps), on_learner(envs)] = final_v
@@ -268,7 +278,7 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
                 b_next_s[:-1], b_next_g[:-1] = b_s[1:], b_g[1:]
                 b_next_s[-1], b_next_g[-1] = obs(state, goal)
                 if finals:
-                    final_s, final_g = obs(np.concatenate([f[2] for f in finals]), np.concatenate([f[3] for f in finals]))
+                    final_s, final_g = obs(stacked([f[2] for f in finals]), stacked([f[3] for f in finals]))
                     b_next_s[on_learner(steps), on_learner(envs)] = final_s
                     b_next_g[on_learner(steps), on_learner(envs)] = final_g
             if update_state_norm:
@@ -371,12 +381,18 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
     return {"rows": rows, "samples": samples, "iteration": iteration, "stopped": stopped}
 
 
+def float_vector(v, n: int) -> bool:
+    """Whether ``v`` is an (n,) float array: numpy, or a torch tensor (an env with torch_arrays)."""
+    if torch.is_tensor(v):
+        return tuple(v.shape) == (n,) and v.is_floating_point()
+    return isinstance(v, np.ndarray) and v.shape == (n,) and v.dtype.kind == "f"
+
+
 def reward_terms(info: dict, num_envs: int, diagnostics: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
     """The per-environment reward terms of a step's ``info``: its float arrays of shape (N,) but
     the env's ``diagnostics`` (figures that are not terms of the reward, e.g. a speed)."""
     return {k: v for k, v in info.items()
-            if isinstance(v, np.ndarray) and v.shape == (num_envs,) and v.dtype.kind == "f"
-            and not k.startswith("final_") and k not in diagnostics}
+            if float_vector(v, num_envs) and not k.startswith("final_") and k not in diagnostics}
 
 
 def diagnostic_values(info: dict, diagnostics: tuple[str, ...]) -> dict[str, np.ndarray]:
