@@ -204,6 +204,20 @@ def test_primo_transfer_and_compare_take_a_hierarchical_set(hierarchical_set, ca
     assert "0.681 ± 0.006" in table   # the paper's hierarchical heading (humanoid)
 
 
+def test_primo_transfer_model_names_the_sets_model(hierarchical_set, capsys, tmp_path):
+    from primo import cli
+    out, _, _ = hierarchical_set
+    tiny = [x for k, v in TINY.items() if k != "checkpoint_every" for x in ("--override", f"{k}={v}")]
+    args = ["transfer", "--task", "heading", "--from", out, "--budget", "64", "--out", tmp_path / "run", "--no-progress",
+            "--episodes", "1", "--eval-envs", "1", *tiny]
+    capsys.readouterr()
+    assert cli.main([str(a) for a in args + ["--model", "mcp"]]) == 1
+    err = capsys.readouterr().err
+    assert "--model mcp: the set" in err and "is of model hierarchical" in err
+    assert cli.main([str(a) for a in args + ["--model", "hierarchical"]]) == 0
+    assert "hierarchical set" in capsys.readouterr().out
+
+
 def test_the_service_takes_hierarchical_and_option_critic_sets(hierarchical_set, tmp_path):
     import warnings
 

@@ -38,6 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "the task itself (preset scratch_CHARACTER, the paper's Table 6, unless --preset names a "
                         "scratch preset; no --mode or --start)")
     p.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/NAME (created if missing)")
+    p.add_argument("--model", metavar="NAME",
+                   help="the model the set must be of (scratch, finetune, hierarchical, option_critic, moe, latent, "
+                        "mcp): a check, the set names its model; scratch goes with --from scratch:CHARACTER")
     p.add_argument("--mode", default="gating", choices=("gating", "gating+primitives"),
                    help="train the gating network over frozen primitives (default), or tune the primitives too "
                         "(a finetune set: gating+primitives only)")
@@ -167,6 +170,24 @@ def resolve_set(value: str) -> str:
     return value
 
 
+def check_model(model: str, scratch: str | None, primitive_set: str) -> None:
+    """``--model``: a ValueError naming the flag when the set (or scratch:CHARACTER) is of another model."""
+    from imitation.learning.config import POLICIES
+    from imitation.learning.primitive_set import model_of, read_manifest
+    if model not in POLICIES:
+        raise ValueError(f"--model: unknown model {model!r}; known: {', '.join(POLICIES)}")
+    if scratch is None:
+        try:
+            scratch = model_of(read_manifest(primitive_set))[0]
+        except (ValueError, OSError) as e:
+            raise ValueError(f"--primitive-set: {e}") from None
+    if scratch != model:
+        what = "--from scratch:CHARACTER trains Scratch" if scratch == "scratch" else \
+            f"the set {primitive_set} is of model {scratch}"
+        hint = "; Scratch is --from scratch:CHARACTER" if model == "scratch" else ""
+        raise ValueError(f"--model {model}: {what}{hint}")
+
+
 def run_transfer(args) -> int:
     from imitation.learning import comparison
     from imitation.learning.transfer import train_transfer
@@ -175,6 +196,8 @@ def run_transfer(args) -> int:
     spec = eval_spec(args)
     preset, overrides = preset_and_overrides(args.preset, dict(args.override))
     character = comparison.scratch_character(args.primitive_set)
+    if args.model is not None:
+        check_model(args.model, "scratch" if character is not None else None, resolve_set(args.primitive_set))
     if character is not None:
         result = train_scratch(args, character, preset, overrides)
     else:
