@@ -244,3 +244,17 @@ def test_the_service_takes_hierarchical_and_option_critic_sets(hierarchical_set,
             r = client.post("/v1/jobs", json={"task": "heading", "primitive_set": shown["id"], "budget": 1000,
                                               "mode": "gating", "overrides": {"num_envs": 8}})
             assert r.status_code == 201, r.text
+
+
+def test_a_stopped_and_resumed_transfer_equals_a_straight_one(hierarchical_set, tmp_path):
+    """The held choices are in the checkpoint: a run stopped at an iteration boundary (mid-cycle)
+    and resumed ends bit-identical to one that was not."""
+    out, _, _ = hierarchical_set
+    straight = train_transfer("heading", out / "primitives", tmp_path / "straight", budget=128, seed=5, overrides=TINY)
+    half = train_transfer("heading", out / "primitives", tmp_path / "halves", budget=128, seed=5, overrides=TINY,
+                          on_iteration=lambda row: row["samples"] >= 64)
+    assert half["stopped"] and half["samples"] == 64 and straight["samples"] == 128
+    train_transfer("heading", out / "primitives", tmp_path / "halves", budget=128, seed=5, overrides=TINY, resume=True)
+    a = load_file(str(tmp_path / "straight" / "checkpoint.safetensors"))
+    b = load_file(str(tmp_path / "halves" / "checkpoint.safetensors"))
+    assert "memory" in a and a.keys() == b.keys() and [k for k in a if not torch.equal(a[k], b[k])] == []

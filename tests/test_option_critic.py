@@ -159,3 +159,17 @@ def test_transfer_trains_a_new_q_over_fixed_options(option_set, tmp_path):
     actions = act(*env.reset(seed=5))
     assert actions.shape == (2, env.action_size) and np.isfinite(actions).all()
     assert 0.0 <= evaluate_gating(tmp_path / "gating", episodes=2, num_envs=2)["mean_reward_per_step"] <= 1.0
+
+
+def test_option_critic_pretraining_resumes_exactly(tmp_path):
+    """Options held across the checkpoint and the option-critic's own update: a run stopped and
+    resumed ends bit-identical to one that was not."""
+    def config(budget):
+        return PPOConfig(policy="option_critic", policy_options={"k": 3}, num_envs=4, steps_per_env=16, minibatch=32,
+                         budget=budget, checkpoint_every=64, seed=2, policy_lr=1e-4)
+    pretrain("humanoid", CLIPS, config(128), tmp_path / "straight", progress=False)
+    pretrain("humanoid", CLIPS, config(64), tmp_path / "halves", progress=False)
+    pretrain("humanoid", CLIPS, config(128), tmp_path / "halves", resume=True, progress=False)
+    a = load_file(str(tmp_path / "straight" / "checkpoint.safetensors"))
+    b = load_file(str(tmp_path / "halves" / "checkpoint.safetensors"))
+    assert "memory" in a and a.keys() == b.keys() and [k for k in a if not torch.equal(a[k], b[k])] == []
