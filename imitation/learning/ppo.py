@@ -11,6 +11,14 @@ full state), so ``resume=True`` continues exactly as an uninterrupted run would.
 the last iteration boundary's checkpoint. Pre-training (``pretrain``) and transfer training
 (``transfer``) both run it.
 
+Models reach the loop through one contract (``policies``): a reparameterised model's noise
+(``noise_size``) is drawn here and kept per sample; a model that holds a discrete choice across
+steps (``held_choice``: the hierarchical model, the option-critic) has its memory carried per
+environment, kept per sample and checkpointed; a model with its own update (``rollout_loss``:
+the option-critic's, ``option_critic``) is trained by it instead of the clipped objective, on
+the same minibatches plus each step's reward, fall and next observation, and its own critic
+(``critic_prefixes``) takes the value step size.
+
 The learner (policy, normalisers, rollout buffers, GAE, the update, the loop's generator) runs
 on ``device`` ("cpu" or "cuda", ``learner_device``); observations cross from the env to it and
 actions back as the env takes them: numpy arrays, or torch tensors on the env's device for an
