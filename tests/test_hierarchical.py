@@ -258,3 +258,25 @@ def test_a_stopped_and_resumed_transfer_equals_a_straight_one(hierarchical_set, 
     a = load_file(str(tmp_path / "straight" / "checkpoint.safetensors"))
     b = load_file(str(tmp_path / "halves" / "checkpoint.safetensors"))
     assert "memory" in a and a.keys() == b.keys() and [k for k in a if not torch.equal(a[k], b[k])] == []
+
+
+
+def test_the_deterministic_actor_holds_its_choice_and_starts_anew(hierarchical_set):
+    from imitation.learning.evaluate import deterministic_actor
+    out, _, _ = hierarchical_set
+    policy, state_norm, _ = psets.composed_policy(out / "primitives", 8)
+    policy.hold = 3
+    seen, step = [], policy.next_memory
+    policy.next_memory = lambda memory, sample, done: seen.append(sample.clone()) or step(memory, sample, done)
+    act = deterministic_actor(policy, state_norm, RunningNorm(8))
+    rng = np.random.default_rng(0)
+    for t in range(8):
+        if t == 5:
+            act.reset()   # as evaluate does after resetting the env
+        act(rng.normal(size=(16, 196)) * 3, rng.normal(size=(16, 8)) * 3)
+        act.after_step(np.zeros(16, dtype=bool))
+    decided = torch.stack([x[:, -1] for x in seen])
+    choice = torch.stack([x[:, -2] for x in seen])
+    assert decided.all(dim=1).tolist() == [True, False, False, True, False, True, False, False]
+    assert not decided[[1, 2, 4, 6, 7]].any()
+    assert torch.equal(choice[1], choice[0]) and torch.equal(choice[2], choice[0]) and torch.equal(choice[4], choice[3])

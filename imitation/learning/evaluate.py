@@ -65,7 +65,8 @@ def deterministic_actor(policy: torch.nn.Module, state_norm: RunningNorm, goal_n
     """The policy's mean action, clamped to [-1, 1], for raw (unnormalised) observations. For a
     model that holds a choice across steps (``held_choice``) the actor keeps each environment's
     memory (the most probable choice, held as in training) and has ``after_step(done)``, which
-    the caller calls after every env step with the episodes that ended."""
+    the caller calls after every env step with the episodes that ended, and ``reset()``, after
+    resetting the env."""
     policy.eval()
     if getattr(policy, "memory_size", 0):
         return held_choice_actor(policy, state_norm, goal_norm)
@@ -95,6 +96,7 @@ def held_choice_actor(policy: torch.nn.Module, state_norm: RunningNorm, goal_nor
         kept["memory"] = policy.next_memory(kept["memory"], kept["sample"], torch.from_numpy(np.asarray(done)))
 
     act.after_step = after_step
+    act.reset = lambda: kept.update(memory=None, sample=None)   # every environment at an episode's start
     return act
 
 
@@ -126,6 +128,7 @@ def evaluate(env, actor: Actor, episodes: int, record: bool = False) -> dict:
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
     state, goal = env.reset()
+    getattr(actor, "reset", lambda: None)()   # a held-choice actor's memory: episodes start anew
     lengths = np.zeros(env.num_envs, dtype=np.int64)
     rewards, terms, diagnostics, finished, falls = [], {}, {}, [], 0
     names = getattr(env, "diagnostics", ())
@@ -172,6 +175,7 @@ def track_clips(env, actor: Actor) -> list[dict]:
     if env.num_envs != n:
         raise ValueError(f"track_clips needs one environment per clip ({n}), the env has {env.num_envs}")
     state, goal = env.reset_to(np.arange(n), np.zeros(n, dtype=np.int64))
+    getattr(actor, "reset", lambda: None)()
     steps, fell, running = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), np.ones(n, dtype=bool)
     total = np.zeros(n)
     after_step = getattr(actor, "after_step", None)
