@@ -8,10 +8,10 @@ seed=0, backend=..., device=...)`` at the default rates (240 Hz physics, 30 Hz c
 --threads threads, 0: all cores), resets both, warms each up with --warmup steps of uniform
 random actions in [-1, 1], then times K env steps of the same actions (K = --steps, or
 ceil(--env-steps / N), at least 5). env steps/s = N K / seconds, everything included (PD
-targets, physics, reference, reward, termination, resets, observations; the seam is numpy, so
-the warp env copies the state to the host and back every step). The time inside
-``env.sim.step`` is measured too: the physics' share of the step, whose rest is the numpy env
-logic (the torch env logic on the device, issue 13, removes it and the copies).
+targets, physics, reference, reward, termination, resets, observations; on the warp backend
+the env logic runs in torch on the device, without host copies of the state). The time inside
+``env.sim.step`` is measured too: the physics' share of the step, whose rest is the env logic.
+On CUDA, kernels run asynchronously: the physics share there counts launches, not their work.
 
 Printed: the machine (CPU, cores, GPU by Warp's name for it), per N the build time, env
 steps/s on each backend, the physics share and the ratio warp / native. The first warp build

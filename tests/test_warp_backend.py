@@ -62,24 +62,29 @@ def actions_for(env, task: str, rng: np.random.Generator, noise: float) -> np.nd
     return a
 
 
+def host(x) -> np.ndarray:
+    """A numpy copy of an env's array (the warp imitation env's are torch tensors on its device)."""
+    return x.cpu().numpy() if hasattr(x, "cpu") else np.array(x)
+
+
 @lru_cache(maxsize=None)
 def rollout(task: str, backend: str) -> dict[str, np.ndarray]:
     """(T, N, ...) qpos, state, goal, reward, every reward term, terminated, truncated."""
     env = make(task, backend)
     state, goal = env.reset()
     rng = np.random.default_rng(1)
-    rows: dict[str, list] = {"qpos": [np.array(env.sim.qpos)], "state": [state], "goal": [goal]}
+    rows: dict[str, list] = {"qpos": [host(env.sim.live("qpos"))], "state": [host(state)], "goal": [host(goal)]}
     for _ in range(STEPS):
         # the actions from the native run's observations, so that both get the same sequence
         a = actions_for(env, task, rng, CASES[task][1]) if backend == "native" else rollout(task, "native")["actions"][_]
         state, goal, reward, terminated, truncated, info = env.step(a)
         assert not info["errors"], info["errors"]
-        step = {"actions": a, "qpos": np.array(env.sim.qpos), "state": state, "goal": goal, "reward": reward,
+        step = {"actions": a, "qpos": env.sim.live("qpos"), "state": state, "goal": goal, "reward": reward,
                 "terminated": terminated, "truncated": truncated}
-        step.update({f"term.{k}": v for k, v in info.items() if isinstance(v, np.ndarray) and v.shape == (env.num_envs,)
+        step.update({f"term.{k}": v for k, v in info.items() if tuple(getattr(v, "shape", ())) == (env.num_envs,)
                      and k != "done"})
         for k, v in step.items():
-            rows.setdefault(k, []).append(np.array(v))
+            rows.setdefault(k, []).append(host(v))
     return {k: np.stack(v) for k, v in rows.items()}
 
 
@@ -278,3 +283,32 @@ def test_a_model_feature_warp_lacks_is_a_value_error_naming_it():
 
     with pytest.raises(ValueError, match="backend 'warp' cannot simulate the humanoid's model .*noslip"):
         physics.make_physics("warp", "humanoid", 1, 240.0, 30.0, edit=noslip_discrete)
+
+
+def test_the_imitation_task_on_warp_runs_in_torch_without_host_copies():
+    """backend='warp' runs the imitation task's logic in torch on the physics' device: the
+    observations, rewards, terms and flags are tensors there, the physics' arrays are read as
+    zero-copy views (the host copies stay as they were until a snapshot brings them up to date),
+    and the Gymnasium vector env gives tensors too."""
+    import gymnasium
+    import torch
+
+    import imitation  # noqa: F401  (registers the Gymnasium ids)
+
+    env = make("imitation", "warp", num_envs=2)
+    assert env.torch_arrays
+    state, goal = env.reset()
+    host_qpos = np.array(env.sim.qpos)
+    for _ in range(3):
+        state, goal, reward, terminated, truncated, info = env.step(torch.zeros(2, env.action_size, dtype=torch.float64))
+    for x in (state, goal, reward, terminated, truncated, info["pose"]):
+        assert torch.is_tensor(x) and x.device.type == "cpu"
+    assert state.shape == (2, env.state_size) and reward.dtype == torch.float64 and terminated.dtype == torch.bool
+    live = env.sim.live("qpos").numpy()
+    assert np.array_equal(env.sim.qpos, host_qpos) and np.abs(live - host_qpos).max() > 1e-3  # no copy per step
+    arrays, _ = env.snapshot()
+    np.testing.assert_array_equal(arrays["sim.qpos"], live.astype(np.float32).astype(np.float64))
+    vec = gymnasium.make_vec("primo/Imitation-v0", num_envs=2, seed=0, clips=CLIPS, backend="warp", device="cpu")
+    obs, _ = vec.reset(seed=0)
+    obs, reward, terminated, truncated, _ = vec.step(torch.zeros(2, env.action_size))
+    assert obs["state"].dtype == torch.float32 and torch.is_tensor(reward) and torch.isfinite(reward).all()

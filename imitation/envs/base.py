@@ -26,6 +26,7 @@ from typing import Callable
 
 import numpy as np
 
+from .arrays import namespace
 from .physics import PhysicsBackend, make_physics
 
 #: The lowest of 240, 480 and 600 Hz at which PD replay of the reference tracks as well as at
@@ -68,13 +69,43 @@ class BatchEnv:
         self.rng = np.random.default_rng(seed)
         return self.sim
 
+    # --- the env's arrays: numpy, or torch on the device (``torch_arrays``) --------------------
+
+    def _use_torch_arrays(self) -> None:
+        """Keep this env's arrays in torch on the physics' device (a backend that offers
+        ``use_device_arrays``: the warp one); everything random is still drawn by ``rng``."""
+        import torch
+        self.sim.use_device_arrays()
+        self.torch_arrays = True
+        self._torch_device = torch.device(self.device)
+
+    def _array(self, x, dtype=None):
+        """``x`` (numpy, a list, or a tensor) as this env's kind of array."""
+        if not self.torch_arrays:
+            return np.asarray(x, dtype=dtype)
+        import torch
+        if dtype is not None:
+            dtype = {np.float64: torch.float64, np.int64: torch.int64, bool: torch.bool}[dtype]
+        return torch.as_tensor(x, dtype=dtype, device=self._torch_device)
+
+    @staticmethod
+    def _host(x) -> np.ndarray:
+        """``x`` as a numpy array (a tensor copied to the host)."""
+        return x.cpu().numpy() if namespace(x) is not np else np.asarray(x)
+
+    @staticmethod
+    def _nonzero(mask):
+        """Indices (k,) where ``mask`` (N,) holds, in its own kind (a tensor's: a sync)."""
+        xp = namespace(mask)
+        return np.flatnonzero(mask) if xp is np else xp.nonzero(mask).squeeze(1)
+
     # --- snapshots and reset ------------------------------------------------------------------
 
     def snapshot(self) -> tuple[dict[str, np.ndarray], dict]:
         """The environments' full state as arrays (simulations and scenes, task state) and JSON
         (the RNG), so that a restored env steps exactly as this one."""
         arrays = {f"sim.{k}": v for k, v in self.sim.snapshot().items()}
-        arrays.update({k: np.array(getattr(self, k)) for k in self._snapshot_fields})
+        arrays.update({k: np.array(self._host(getattr(self, k))) for k in self._snapshot_fields})
         arrays.update(self._snapshot_extra())
         return arrays, {"rng": self.rng.bit_generator.state}
 
@@ -82,7 +113,7 @@ class BatchEnv:
         """Return to a ``snapshot``."""
         # Task state first: some of it (an attachment's pose) is model data the kinematics use.
         for k in self._snapshot_fields:
-            getattr(self, k)[...] = arrays[k]
+            getattr(self, k)[...] = self._array(arrays[k])
         self.sim.restore({k[4:]: v for k, v in arrays.items() if k.startswith("sim.")})
         self._restore_extra(arrays)
         self.rng.bit_generator.state = meta["rng"]
@@ -118,12 +149,13 @@ class BatchEnv:
 
     def _checked_actions(self, actions) -> tuple[np.ndarray, Errors]:
         """Actions as (N, A) float64, non-finite rows replaced by zeros, and their errors."""
-        actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.action_size)
-        bad_action = ~np.isfinite(actions).all(axis=1)
+        actions = self._array(actions, np.float64).reshape(self.num_envs, self.action_size)
+        xp = namespace(actions)
+        bad_action = ~xp.isfinite(actions).all(axis=1)
         errors: Errors = {}
         if bad_action.any():
-            errors = {int(i): "non-finite action" for i in np.flatnonzero(bad_action)}
-            actions = np.where(bad_action[:, None], 0.0, actions)
+            errors = {int(i): "non-finite action" for i in self._host(self._nonzero(bad_action))}
+            actions = xp.where(bad_action[:, None], 0.0, actions)
         return actions, errors
 
     def _step_physics(self, targets: np.ndarray, errors: Errors) -> None:
@@ -135,13 +167,16 @@ class BatchEnv:
     def _failures(self, errors: Errors) -> np.ndarray:
         """(N,) which environments failed this step: those in ``errors`` and those whose state is
         no longer finite (added to ``errors``). A failure ends the episode (terminated)."""
-        unstable = ~(np.isfinite(self.sim.qpos).all(axis=1) & np.isfinite(self.sim.qvel).all(axis=1))
+        qpos, qvel = self.sim.live("qpos"), self.sim.live("qvel")
+        xp = namespace(qpos)
+        unstable = ~(xp.isfinite(qpos).all(axis=1) & xp.isfinite(qvel).all(axis=1))
         if unstable.any():
-            errors.update({int(i): "non-finite state" for i in np.flatnonzero(unstable) if int(i) not in errors})
+            errors.update({int(i): "non-finite state" for i in self._host(self._nonzero(unstable))
+                           if int(i) not in errors})
         failed = np.zeros(self.num_envs, dtype=bool)
         if errors:
             failed[list(errors)] = True
-        return failed
+        return self._array(failed)
 
     def _autoreset(self, state: np.ndarray, goal: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
                    info: dict) -> tuple[np.ndarray, np.ndarray]:

@@ -11,6 +11,13 @@ fails in that simulation, or on a non-finite action; it is truncated at the end 
 at the time limit. A cyclic clip (``loop``) does not end: at its end the reference starts its
 next cycle, placed where the last one ended. Finished environments are reset inside the same
 step (their last observations are returned in ``info["final_state"]``/``info["final_goal"]``).
+
+On ``backend="warp"`` the env logic runs in torch on the physics' device (``torch_arrays``:
+the same code and formulas on tensors, ``arrays``' namespace; the physics' own arrays as
+zero-copy views): observations, rewards and terminations are tensors there, actions may be.
+Starts and switches are still drawn by the env's numpy ``rng`` (the same draws as on the native
+backend); what comes to the host each step are index sets (finished, fresh and wrapping
+environments) and failure flags, syncs rather than copies of the state.
 """
 from __future__ import annotations
 
@@ -18,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .arrays import copy, namespace
 from .base import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ, BatchEnv
 from .features import body_features, heading, placed_features
 from .pd_targets import PDTargets
@@ -45,8 +53,9 @@ class ImitationConfig:
 
 
 class ImitationEnv(BatchEnv):
-    """The batch interface (``base.BatchEnv``): numpy arrays of shape (N, ...), no copies of the
-    simulation state beyond what the features need. ``torch.from_numpy`` on them shares memory.
+    """The batch interface (``base.BatchEnv``): arrays of shape (N, ...), no copies of the
+    simulation state beyond what the features need: numpy on the native backend
+    (``torch.from_numpy`` on them shares memory), torch tensors on the warp backend's device.
 
     character: "humanoid", "biped" or "trex"; clips: files (BVH, keyframes, clip or
     character-motion .npz) or CharacterMotion objects; seed: everything random comes from it;
@@ -64,6 +73,10 @@ class ImitationEnv(BatchEnv):
         ch = self.character
         model = ch.model
         self.ref = build_reference(ch, load_motions(ch, list(clips), cfg.control_hz), cfg.control_hz)
+        if backend == "warp":
+            self._use_torch_arrays()
+        # the reference as the env logic reads it: the host's, or a copy on the device
+        self._ref = self.ref.on_device(self._torch_device) if self.torch_arrays else self.ref
         self.state_size = ch.state_size
         self.goal_size = 2 * ch.state_size
         self.action_size = model.nu
@@ -76,19 +89,19 @@ class ImitationEnv(BatchEnv):
         self.pd = PDTargets(model, cfg.action_scale)
         self._max_steps = int(round(cfg.episode_seconds * cfg.control_hz))
         N = num_envs
-        self.clip = np.zeros(N, dtype=np.int64)
-        self.frame = np.zeros(N, dtype=np.int64)
-        self.steps = np.zeros(N, dtype=np.int64)
-        self.yaw = np.zeros(N)
-        self.offset = np.zeros((N, 2))
-        self._fresh = np.zeros(N, dtype=bool)  # reset since the last physics step
-        self._ahead_rows = np.full(N, -1)  # rows of the cached first goal frame (-1: none)
+        self.clip = self._array(np.zeros(N, dtype=np.int64))
+        self.frame = self._array(np.zeros(N, dtype=np.int64))
+        self.steps = self._array(np.zeros(N, dtype=np.int64))
+        self.yaw = self._array(np.zeros(N))
+        self.offset = self._array(np.zeros((N, 2)))
+        self._fresh = self._array(np.zeros(N, dtype=bool))  # reset since the last physics step
+        self._ahead_rows = self._array(np.full(N, -1))  # rows of the cached first goal frame (-1: none)
         self._ahead: dict[str, np.ndarray] = {}
 
     # --- reference bookkeeping -------------------------------------------------------------
 
     def _rows(self, ahead: int = 0) -> np.ndarray:
-        return self.ref.start[self.clip] + self.frame + ahead
+        return self._ref.start[self.clip] + self.frame + ahead
 
     def _reset_envs(self, ids: np.ndarray, starts: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Reference state initialisation of ``ids`` (at ``starts``, clips and frames, or drawn).
@@ -97,11 +110,12 @@ class ImitationEnv(BatchEnv):
         everything from the state anyway."""
         if len(ids) == 0:
             return
-        self.clip[ids], self.frame[ids] = sample_starts(self.ref, self.rng, len(ids)) if starts is None else starts
+        clips, frames = sample_starts(self.ref, self.rng, len(ids)) if starts is None else starts
+        self.clip[ids], self.frame[ids] = self._array(clips), self._array(frames)
         self.yaw[ids] = 0.0
         self.offset[ids] = 0.0
         self.steps[ids] = 0
-        qpos, qvel = aligned_state(self.ref, self._rows()[ids], self.yaw[ids], self.offset[ids],
+        qpos, qvel = aligned_state(self._ref, self._rows()[ids], self.yaw[ids], self.offset[ids],
                                    self._free_qpos, self._free_qvel)
         self.sim.set_state(ids, qpos, qvel, forward=False)
         self._fresh[ids] = True
@@ -112,7 +126,8 @@ class ImitationEnv(BatchEnv):
         if len(ids) == 0:
             return
         rows = self._rows()[ids]
-        self._jump(ids, *sample_starts(self.ref, self.rng, len(ids)), anchor_rows=rows)
+        clips, frames = sample_starts(self.ref, self.rng, len(ids))
+        self._jump(ids, self._array(clips), self._array(frames), anchor_rows=rows)
 
     def _wrap(self, ids: np.ndarray) -> None:
         """Cyclic clips of ``ids`` at their end start over, from their first frame placed where
@@ -121,20 +136,20 @@ class ImitationEnv(BatchEnv):
         if len(ids) == 0:
             return
         clips = self.clip[ids]
-        last = self.ref.start[clips] + self.ref.length[clips] - 1
-        self._jump(ids, clips, np.zeros(len(ids), dtype=np.int64), anchor_rows=last)
+        last = self._ref.start[clips] + self._ref.length[clips] - 1
+        self._jump(ids, clips, self._array(np.zeros(len(ids), dtype=np.int64)), anchor_rows=last)
 
     def _jump(self, ids: np.ndarray, clips: np.ndarray, frames: np.ndarray, anchor_rows: np.ndarray) -> None:
         """Move the references of ``ids`` to ``clips``/``frames``, turned and shifted so that
         their root's horizontal position and heading are those of reference rows
         ``anchor_rows`` in each environment's current placement."""
         self._ahead_rows[ids] = -1  # their cached reference frame no longer applies
-        old = aligned(self.ref, anchor_rows, self.yaw[ids], self.offset[ids])
+        old = aligned(self._ref, anchor_rows, self.yaw[ids], self.offset[ids])
         self.clip[ids], self.frame[ids] = clips, frames
         new_rows = self._rows()[ids]
-        yaw = heading(old["xquat"][:, 0]) - heading(self.ref.xquat[new_rows, 0])
+        yaw = heading(old["xquat"][:, 0]) - heading(self._ref.xquat[new_rows, 0])
         self.yaw[ids] = yaw
-        turned = aligned(self.ref, new_rows, yaw, np.zeros((len(ids), 2)))
+        turned = aligned(self._ref, new_rows, yaw, self._array(np.zeros((len(ids), 2))))
         self.offset[ids] = old["xpos"][:, 0, :2] - turned["xpos"][:, 0, :2]
 
     # --- observations -----------------------------------------------------------------------
@@ -147,15 +162,16 @@ class ImitationEnv(BatchEnv):
         if stepped is None:
             sim = self.sim
             lin, ang = sim.body_velocities()
-            stepped = {"xpos": sim.xpos[:, 1:], "xquat": sim.xquat[:, 1:], "linvel": lin[:, 1:],
-                       "angvel": ang[:, 1:], "com": sim.subtree_com[:, 1], "qvel": sim.qvel}
+            stepped = {"xpos": sim.live("xpos")[:, 1:], "xquat": sim.live("xquat")[:, 1:], "linvel": lin[:, 1:],
+                       "angvel": ang[:, 1:], "com": sim.live("subtree_com")[:, 1], "qvel": sim.live("qvel")}
         bodies = stepped
-        fresh = np.flatnonzero(self._fresh)
+        fresh = self._nonzero(self._fresh)
         if len(fresh):
             rows = self._rows()[fresh]
-            ref = {"xpos": self.ref.xpos, "xquat": self.ref.xquat, "linvel": self.ref.linvel,
-                   "angvel": self.ref.angvel, "com": self.ref.com, "qvel": self.ref.qvel}
-            bodies = {k: v.copy() for k, v in bodies.items()}
+            R = self._ref
+            ref = {"xpos": R.xpos, "xquat": R.xquat, "linvel": R.linvel, "angvel": R.angvel, "com": R.com,
+                   "qvel": R.qvel}
+            bodies = {k: copy(v) for k, v in bodies.items()}
             for k, v in bodies.items():
                 v[fresh] = ref[k][rows]
         return bodies
@@ -165,45 +181,46 @@ class ImitationEnv(BatchEnv):
         """State (n, S) and goal (n, 2S) of n simulated ``bodies`` whose references are at
         ``rows`` (n,) placed by ``yaw``/``offset``: the state from the bodies, both goal frames
         in one pass from the reference's own kinematics (placement and frame composed)."""
-        B = self.ref.num_bodies
+        B, R = self.ref.num_bodies, self._ref
+        xp = namespace(rows)
         frame_pos, frame_yaw = bodies["xpos"][:, 0], heading(bodies["xquat"][:, 0])
-        state = body_features(frame_pos, frame_yaw, np.concatenate([bodies["xpos"], bodies["linvel"],
+        state = body_features(frame_pos, frame_yaw, xp.concatenate([bodies["xpos"], bodies["linvel"],
                                                                     bodies["angvel"]], axis=1), bodies["xquat"])
-        ahead = np.stack([rows + 1, rows + 2])
-        goals = placed_features(frame_pos, frame_yaw, self.ref.vectors[ahead, :3 * B], self.ref.xquat[ahead],
-                                yaw, offset)
+        ahead = xp.stack([rows + 1, rows + 2])
+        goals = placed_features(frame_pos, frame_yaw, R.vectors[ahead, :3 * B], R.xquat[ahead], yaw, offset)
         # The first goal frame of every environment is the next step's reference for the reward:
         # its root rotation and centre of mass in the environment's world.
         N = self.num_envs
         self._ahead_rows = rows[:N] + 1
-        self._ahead = aligned_root(self.ref, rows[:N] + 1, yaw[:N], offset[:N])
-        return state, np.concatenate([goals[0], goals[1]], axis=1)
+        self._ahead = aligned_root(R, rows[:N] + 1, yaw[:N], offset[:N])
+        return state, xp.concatenate([goals[0], goals[1]], axis=1)
 
     def _reference_now(self, rows: np.ndarray) -> dict[str, np.ndarray]:
         """What the reward needs of the reference at ``rows`` (N,): its root rotation and centre
         of mass in each environment's world (the previous step's first goal frame where it still
         applies, aligned anew where the reference switched), and its frame-free parts."""
-        stale = np.flatnonzero(self._ahead_rows != rows)
+        R = self._ref
+        stale = self._nonzero(self._ahead_rows != rows)
         if len(stale) == len(rows):
-            placed = aligned_root(self.ref, rows, self.yaw, self.offset)
+            placed = aligned_root(R, rows, self.yaw, self.offset)
             root, com = placed["root"], placed["com"]
         else:
             root, com = self._ahead["root"], self._ahead["com"]
             if len(stale):
-                fresh = aligned_root(self.ref, rows[stale], self.yaw[stale], self.offset[stale])
-                root, com = root.copy(), com.copy()
+                fresh = aligned_root(R, rows[stale], self.yaw[stale], self.offset[stale])
+                root, com = copy(root), copy(com)
                 root[stale], com[stale] = fresh["root"], fresh["com"]
-        local = self.ref.local[rows]
+        local = R.local[rows]
         local[:, 0] = root
-        return {"local": local, "ends": self.ref.ends[rows], "com": com, "qvel": self.ref.qvel[rows]}
+        return {"local": local, "ends": R.ends[rows], "com": com, "qvel": R.qvel[rows]}
 
     # --- checkpoints (``BatchEnv``'s, and the cached reference frame) -----------------------
 
     def _snapshot_extra(self) -> dict[str, np.ndarray]:
-        return {f"ahead.{k}": np.array(v) for k, v in self._ahead.items()}
+        return {f"ahead.{k}": np.array(self._host(v)) for k, v in self._ahead.items()}
 
     def _restore_extra(self, arrays: dict[str, np.ndarray]) -> None:
-        self._ahead = {k[6:]: v.copy() for k, v in arrays.items() if k.startswith("ahead.")}
+        self._ahead = {k[6:]: self._array(v.copy()) for k, v in arrays.items() if k.startswith("ahead.")}
         if set(self._ahead) != {"root", "com"}:  # a snapshot of an older cache: recompute it
             self._ahead_rows[:] = -1
 
@@ -239,7 +256,7 @@ class ImitationEnv(BatchEnv):
     def reference_qpos(self, ahead: int = 0) -> np.ndarray:
         """(N, nq) the reference's coordinates ``ahead`` control steps after each environment's
         current frame, as in its clip (not aligned to the environment's world)."""
-        return self.ref.qpos[self._rows(ahead)]
+        return self._ref.qpos[self._rows(ahead)]
 
     def actions_for(self, targets: np.ndarray) -> np.ndarray:
         """The actions (N, nu) that ``targets`` gives these PD targets (inverse of ``targets``)."""
@@ -260,7 +277,7 @@ class ImitationEnv(BatchEnv):
         """``step`` with the physics replaced by the reference: every character is put in its
         reference's next state (a replay, to check features and rewards, or to visualise)."""
         self._advance_reference()
-        qpos, qvel = aligned_state(self.ref, self._rows(), self.yaw, self.offset, self._free_qpos, self._free_qvel)
+        qpos, qvel = aligned_state(self._ref, self._rows(), self.yaw, self.offset, self._free_qpos, self._free_qvel)
         failed = self.sim.set_state(np.arange(self.num_envs), qpos, qvel)
         self._fresh[:] = False
         return self._finish({int(i): f"MuJoCo: {m}" for i, m in zip(failed.ids, failed.messages)})
@@ -268,9 +285,10 @@ class ImitationEnv(BatchEnv):
     def _advance_reference(self) -> None:
         self.frame += 1
         self.steps += 1
-        self._wrap(np.flatnonzero(self.ref.loop[self.clip] & (self.frame + 3 >= self.ref.length[self.clip])))
+        R = self._ref
+        self._wrap(self._nonzero(R.loop[self.clip] & (self.frame + 3 >= R.length[self.clip])))
         if self.config.switch_prob > 0:
-            self._switch(np.flatnonzero(self.rng.random(self.num_envs) < self.config.switch_prob))
+            self._switch(self._array(np.flatnonzero(self.rng.random(self.num_envs) < self.config.switch_prob)))
 
     def _finish(self, errors: dict[int, str]):
         bodies, rows = self._bodies(), self._rows()
@@ -280,9 +298,9 @@ class ImitationEnv(BatchEnv):
         failed_now = self._failures(errors)
         terminated = self.sim.ground_contact() | failed_now
         # The last frame with a goal (two frames ahead) ends the episode.
-        truncated = ~terminated & ((self.frame + 3 >= self.ref.length[self.clip]) | (self.steps >= self._max_steps))
-        reward = np.where(failed_now, 0.0, terms.pop("reward"))
-        done = np.flatnonzero(terminated | truncated)
+        truncated = ~terminated & ((self.frame + 3 >= self._ref.length[self.clip]) | (self.steps >= self._max_steps))
+        reward = namespace(terminated).where(failed_now, 0.0, terms.pop("reward"))
+        done = self._nonzero(terminated | truncated)
         info: dict = dict(terms)
         info["errors"] = errors
         if len(done) == 0:
@@ -294,9 +312,10 @@ class ImitationEnv(BatchEnv):
         final_rows, final_yaw, final_offset = rows[done], self.yaw[done], self.offset[done]
         self._reset_envs(done)
         bodies = self._bodies(stepped=bodies)
-        both = {k: np.concatenate([bodies[k], final[k]]) for k in ("xpos", "xquat", "linvel", "angvel")}
-        state, goal = self._features(both, np.concatenate([self._rows(), final_rows]),
-                                     np.concatenate([self.yaw, final_yaw]), np.concatenate([self.offset, final_offset]))
+        xp = namespace(rows)
+        both = {k: xp.concatenate([bodies[k], final[k]]) for k in ("xpos", "xquat", "linvel", "angvel")}
+        state, goal = self._features(both, xp.concatenate([self._rows(), final_rows]),
+                                     xp.concatenate([self.yaw, final_yaw]), xp.concatenate([self.offset, final_offset]))
         n = self.num_envs
         info["final_state"], info["final_goal"], info["done"] = state[n:], goal[n:], done
         return state[:n], goal[:n], reward, terminated, truncated, info

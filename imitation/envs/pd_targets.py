@@ -12,6 +12,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from .arrays import constant, namespace
+
 
 class PDTargets:
     """The mapping for ``model``'s position actuators (nu,): ``targets(actions)`` and its
@@ -23,10 +25,21 @@ class PDTargets:
         lo, hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
         self.reach = np.maximum(hi - self.default, self.default - lo)
         self.action_scale = float(action_scale)
+        self._on_device: dict = {}
 
     def targets(self, actions: np.ndarray) -> np.ndarray:
-        """PD targets (N, nu) rad for actions (N, nu)."""
-        return self.default + actions * (self.action_scale * self.reach)
+        """PD targets (N, nu) rad for actions (N, nu) (numpy, or torch on the actions' device)."""
+        default, reach = self._constants(actions)
+        return default + actions * (self.action_scale * reach)
+
+    def _constants(self, like) -> tuple:
+        """(default, reach) as arrays of ``like``'s kind (tensors kept per device)."""
+        if namespace(like) is np:
+            return self.default, self.reach
+        key = str(like.device)
+        if key not in self._on_device:
+            self._on_device[key] = constant(self.default, like), constant(self.reach, like)
+        return self._on_device[key]
 
     def actions(self, targets: np.ndarray) -> np.ndarray:
         """The actions (N, nu) whose PD targets are ``targets`` (N, nu) rad."""

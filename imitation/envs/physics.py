@@ -203,17 +203,24 @@ class BatchPhysics:
         """Seconds per control step."""
         return 1.0 / self.control_hz
 
+    def live(self, name: str):
+        """A live field (qpos, qvel, xpos, xquat, cvel, subtree_com, sensordata, ...) as the env
+        logic reads it: the host array, or where a backend keeps the env logic on its device
+        (``WarpSimulation.use_device_arrays``) a float64 torch tensor there."""
+        return getattr(self, name)
+
     def body_velocities(self, ids: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """World linear velocity at each body's origin and angular velocity, (n, nbody, 3) each,
         of simulations ``ids`` (all by default), from MuJoCo's com-based ``cvel`` (rotation
-        first, at the tree's subtree centre of mass)."""
-        return spatial_to_body_velocity(self.cvel[ids], self.xpos[ids], self.subtree_com[ids], self._root_of_body)
+        first, at the tree's subtree centre of mass); arrays as ``live`` gives them."""
+        return spatial_to_body_velocity(self.live("cvel")[ids], self.live("xpos")[ids],
+                                        self.live("subtree_com")[ids], self._root_of_body)
 
     def ground_contact(self) -> np.ndarray:
-        """(N,) whether any body that is not a foot touches the ground."""
+        """(N,) whether any body that is not a foot touches the ground (as ``live`` gives arrays)."""
         if len(self._ground_adr) == 0:
             return np.zeros(self.num_envs, dtype=bool)
-        return (self.sensordata[:, self._ground_adr] > 0).any(axis=1)
+        return (self.live("sensordata")[:, self._ground_adr] > 0).any(axis=1)
 
 
 def spatial_to_body_velocity(cvel: np.ndarray, xpos: np.ndarray, subtree_com: np.ndarray,

@@ -14,10 +14,10 @@ import mujoco
 import numpy as np
 from mujoco import batch
 
-from motion import quaternion as quat
 from motion.characters import Character, CharacterMotion
 
-from .features import yaw_multiply, yaw_quat, yaw_rotate
+from .arrays import copy
+from .features import yaw_multiply, yaw_rotate
 from .reward import local_rotations, relative_to_root
 from .physics import spatial_to_body_velocity
 
@@ -47,6 +47,12 @@ class Reference:
     local: np.ndarray
     ends: np.ndarray
     loop: np.ndarray
+
+    def on_device(self, device) -> "Reference":
+        """The arrays the env logic reads as torch tensors on ``device`` (names stay a list)."""
+        import torch
+        fields = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        return Reference(**{k: v if k == "names" else torch.as_tensor(v, device=device) for k, v in fields.items()})
 
     @property
     def num_clips(self) -> int:
@@ -144,13 +150,15 @@ def aligned_root(ref: Reference, rows: np.ndarray, yaw: np.ndarray, offset: np.n
 def aligned_state(ref: Reference, rows: np.ndarray, yaw: np.ndarray, offset: np.ndarray,
                   free_qpos: int, free_qvel: int) -> tuple[np.ndarray, np.ndarray]:
     """qpos (N, nq) and qvel (N, nv) of reference rows in environment worlds: the free joint
-    (at qpos/qvel addresses ``free_qpos``/``free_qvel``) is turned and shifted, hinges copied."""
-    qpos, qvel = ref.qpos[rows].copy(), ref.qvel[rows].copy()
-    q = yaw_quat(yaw)
+    (at qpos/qvel addresses ``free_qpos``/``free_qvel``) is turned and shifted, hinges copied.
+    numpy or torch (``arrays``)."""
+    qpos, qvel = copy(ref.qpos[rows]), copy(ref.qvel[rows])
     a, d = free_qpos, free_qvel
-    qpos[:, a:a + 3] = quat.rotate(q, qpos[:, a:a + 3]) + np.concatenate([offset, np.zeros((len(rows), 1))], axis=1)
-    qpos[:, a + 3:a + 7] = quat.multiply(q, qpos[:, a + 3:a + 7])
-    qvel[:, d:d + 3] = quat.rotate(q, qvel[:, d:d + 3])  # world linear velocity; angular is local
+    position = yaw_rotate(yaw, qpos[:, a:a + 3])
+    position[:, :2] += offset
+    qpos[:, a:a + 3] = position
+    qpos[:, a + 3:a + 7] = yaw_multiply(yaw, qpos[:, None, a + 3:a + 7])[:, 0]
+    qvel[:, d:d + 3] = yaw_rotate(yaw, qvel[:, d:d + 3])  # world linear velocity; angular is local
     return qpos, qvel
 
 

@@ -43,7 +43,9 @@ def configured(env_id: str, default, config, overrides: dict):
 class BatchVecEnv(VectorEnv):
     """A Gymnasium ``VectorEnv`` over one of primo's batch environments (``ImitationEnv``,
     ``DirectionEnv``, a transfer task's): the batch env steps all N simulations in one call;
-    this adds spaces, float32 observations and Gymnasium's info conventions."""
+    this adds spaces, float32 observations and Gymnasium's info conventions. Over an env with
+    ``torch_arrays`` (the imitation task on the warp backend) observations, rewards and flags are
+    torch tensors on its device (float32 observations) and actions may be; numpy otherwise."""
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
@@ -58,8 +60,9 @@ class BatchVecEnv(VectorEnv):
         self.control_hz = env.sim.control_hz
         self.physics_hz = env.sim.physics_hz
 
-    @staticmethod
-    def _obs(state: np.ndarray, goal: np.ndarray) -> dict[str, np.ndarray]:
+    def _obs(self, state: np.ndarray, goal: np.ndarray) -> dict[str, np.ndarray]:
+        if self.env.torch_arrays:
+            return {"state": state.float(), "goal": goal.float()}
         return {"state": state.astype(np.float32), "goal": goal.astype(np.float32)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -68,10 +71,10 @@ class BatchVecEnv(VectorEnv):
 
     def step(self, actions):
         state, goal, reward, terminated, truncated, raw = self.env.step(actions)
-        info: dict = {k: v for k, v in raw.items() if isinstance(v, np.ndarray) and v.shape == (self.num_envs,)}
+        info: dict = {k: v for k, v in raw.items() if tuple(getattr(v, "shape", ())) == (self.num_envs,)}
         if "done" in raw:
             final = np.full(self.num_envs, None, dtype=object)
-            for row, i in enumerate(raw["done"]):
+            for row, i in enumerate(self.env._host(raw["done"])):
                 final[i] = self._obs(raw["final_state"][row], raw["final_goal"][row])
             info["final_obs"] = final
             info["_final_obs"] = terminated | truncated

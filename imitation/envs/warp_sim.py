@@ -15,6 +15,13 @@ caller may write (state, controls, mocap poses, active equalities, per-world ``e
 back to it before the next one. MuJoCo Warp computes in float32, which is where the two
 backends' trajectories part (``tests/test_warp_backend.py`` states by how much).
 
+With ``use_device_arrays()`` (the env logic in torch on the device: the imitation task) the
+seam is torch instead: ``live``, ``step``, ``set_state`` and ``forward`` read and write
+zero-copy torch views of MuJoCo Warp's own arrays (``wp.to_torch``), with no host copy per call
+(only whether any world failed, a flag, comes to the host each step); the host arrays are
+brought up to date for snapshots. On CUDA, torch's default stream and Warp's (blocking) stream
+are ordered, so what torch writes into a view is what the next launch reads.
+
 Failures: MuJoCo Warp neither raises nor resets a simulation that blows up; a world whose state
 is no longer finite or beyond MuJoCo's 1e10 bound, or whose contacts or constraints overflowed
 the buffers (sized here per world, ``nconmax``/``njmax``), is reported failed with its message
@@ -35,6 +42,8 @@ from .physics import BatchPhysics, StepErrors, compile_character
 #: Fields a caller may write, pushed to the device before each call (the rest are outputs).
 INPUTS = ("qpos", "qvel", "ctrl", "qacc_warmstart", "time", "mocap_pos", "mocap_quat", "eq_active",
           "qfrc_applied", "xfrc_applied")
+#: Fields the device-array mode reads and writes as torch views.
+VIEWS = ("qpos", "qvel", "ctrl", "xpos", "xquat", "cvel", "subtree_com", "sensordata", "time", "qacc_warmstart")
 #: MuJoCo's bound on state values (mjMAXVAL): beyond it the native backend resets a simulation.
 MAX_VALUE = 1e10
 #: Contacts and constraint rows allocated per world: a humanoid lying flat has about 30 contacts.
@@ -98,6 +107,8 @@ class WarpSimulation(BatchPhysics):
         self._init_derived()
         self._graph, self._warm = None, False
         self._stale = True  # step1 (stages at the current state) has not run since the state changed
+        self.device_arrays = False
+        self._views: dict = {}
 
     # --- host <-> device ------------------------------------------------------------------------
 
@@ -172,19 +183,82 @@ class WarpSimulation(BatchPhysics):
 
     def _failed(self, ids: np.ndarray | None = None) -> StepErrors:
         """Simulations (of ``ids``, all by default) whose state blew up or whose buffers overflowed."""
+        if self.device_arrays:
+            return self._failed_on_device(ids)
         ids = np.arange(self.num_envs) if ids is None else np.asarray(ids)
         state = np.concatenate([self.qpos[ids], self.qvel[ids]], axis=1)
         bad = ~(np.abs(state) <= MAX_VALUE).all(axis=1)  # NaN compares False
         overflow = self._overflow.numpy()[ids] & 0b11111  # NEFC, NJMAX_NNZ, BROADPHASE, NARROWPHASE, CCD
-        failed = np.flatnonzero(bad | (overflow != 0))
+        return self._errors(ids, bad, overflow != 0)
+
+    def _failed_on_device(self, ids=None) -> StepErrors:
+        """``_failed`` on the device's views; only a failure's worlds come to the host."""
+        import torch
+        v = self._views
+        ids = torch.arange(self.num_envs, device=v["qpos"].device) if ids is None else self._index(ids)
+        bad = ~(torch.cat([v["qpos"][ids], v["qvel"][ids]], 1).abs() <= MAX_VALUE).all(1)
+        overflow = (v["overflow"][ids] & 0b11111) != 0
+        if not bool((bad | overflow).any()):
+            return StepErrors.none()
+        return self._errors(ids.cpu().numpy(), bad.cpu().numpy(), overflow.cpu().numpy())
+
+    @staticmethod
+    def _errors(ids: np.ndarray, bad: np.ndarray, overflow: np.ndarray) -> StepErrors:
+        failed = np.flatnonzero(bad | overflow)
         messages = [f"unstable: NaN, Inf or values beyond {MAX_VALUE:g} (MuJoCo Warp)" if bad[i]
                     else f"contact or constraint buffers overflowed (MuJoCo Warp: nconmax {NCONMAX}, njmax {NJMAX} "
                          "per world)" for i in failed]
         return StepErrors(ids[failed].astype(np.int64), messages)
 
+    # --- the device's own arrays ----------------------------------------------------------------
+
+    def use_device_arrays(self) -> None:
+        """Switch the seam to torch on the device (see the module's docstring): from now on
+        ``live`` gives float64 tensors there, ``step``/``set_state`` take tensors (or arrays)."""
+        if self.device_arrays:
+            return
+        self._push()  # the state the host arrays hold is the device's from here on
+        self._views = {n: self._wp.to_torch(getattr(self._d, n)) for n in VIEWS}
+        self._views["overflow"] = self._wp.to_torch(self._overflow)
+        self.device_arrays = True
+
+    def live(self, name: str):
+        if self.device_arrays:
+            return self._views[name].double()
+        return super().live(name)
+
+    def _index(self, ids):
+        import torch
+        return torch.as_tensor(ids, dtype=torch.int64, device=self._views["qpos"].device)
+
+    def _on_device(self, x):
+        import torch
+        return torch.as_tensor(x, device=self._views["qpos"].device).float()
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        if self.device_arrays:
+            self._pull()
+        return super().snapshot()
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        if not self.device_arrays:
+            return super().restore(arrays)
+        self._pull()  # host arrays = the device's, then the host path's restore, then back to the device
+        self.device_arrays = False
+        try:
+            super().restore(arrays)
+        finally:
+            self.device_arrays = True
+        self._push()
+
     def step(self, ctrl: np.ndarray) -> StepErrors:
         """Apply PD targets ``ctrl`` (N, nu) rad and advance one control step. Simulations that
         failed are returned for the caller to reset (their state is whatever Warp left)."""
+        if self.device_arrays:
+            self._views["ctrl"].copy_(self._on_device(ctrl))
+            self._launch(self._stale)
+            self._stale = False
+            return self._failed()
         self.ctrl[:] = ctrl
         self._push()
         self._launch(self._stale)
@@ -207,9 +281,15 @@ class WarpSimulation(BatchPhysics):
         """Put simulations ``ids`` (k,) in state (qpos (k, nq), qvel (k, nv)) and, with
         ``forward``, compute their kinematics (all worlds' stages at their state: the others'
         are unchanged by it); without, they stay stale until the next ``step``."""
-        ids = np.asarray(ids, dtype=np.int64)
         if len(ids) == 0:
             return StepErrors.none()
+        if self.device_arrays:
+            v, i = self._views, self._index(ids)
+            v["qpos"][i], v["qvel"][i] = self._on_device(qpos), self._on_device(qvel)
+            v["qacc_warmstart"][i], v["time"][i], v["overflow"][i] = 0.0, 1.0, 0
+            self._stale = True
+            return self.forward(ids) if forward else StepErrors.none()
+        ids = np.asarray(ids, dtype=np.int64)
         self.qpos[ids] = qpos
         self.qvel[ids] = qvel
         self.qacc_warmstart[ids] = 0.0
@@ -226,10 +306,12 @@ class WarpSimulation(BatchPhysics):
     def forward(self, ids: np.ndarray | None = None) -> StepErrors:
         """Compute the stages (kinematics, collisions, sensors) of every world at its state;
         failures among ``ids`` (all by default) are returned."""
-        self._push()
+        if not self.device_arrays:
+            self._push()
         wp, mjw = self._wp, self._mjw
         with wp.ScopedDevice(self.device):
             mjw.step1(self._m, self._d)
         self._stale = False
-        self._pull()
+        if not self.device_arrays:
+            self._pull()
         return self._failed(ids)
