@@ -121,7 +121,7 @@ def test_falls_terminate_on_both_backends_within_a_step():
         push = 0.5 * np.random.default_rng(1).choice([-1.0, 1.0], size=(1, env.action_size))
         ended = np.full(env.num_envs, -1)
         for t in range(30):
-            terminated = env.step(np.repeat(push, env.num_envs, 0))[3]
+            terminated = host(env.step(np.repeat(push, env.num_envs, 0))[3])
             ended[(ended < 0) & terminated] = t
         first[backend] = ended
     assert (first["native"] >= 0).sum() >= 3, first
@@ -244,19 +244,20 @@ def test_tiny_transfer_on_warp_and_the_gymnasium_env(tmp_path):
     obs, _ = env.reset(seed=0)
     assert isinstance(env.unwrapped.env.sim, WarpSimulation)
     obs, reward, terminated, truncated, _ = env.step(np.zeros((2, 28)))
-    assert obs["state"].shape == (2, 196) and obs["goal"].shape == (2, 2) and np.isfinite(reward).all()
+    assert obs["state"].shape == (2, 196) and obs["goal"].shape == (2, 2) and np.isfinite(host(reward)).all()
 
 
 def test_a_blow_up_fails_only_its_world_and_resets_it():
     env = make("heading", "warp", num_envs=2, seed=0)
     env.reset()
-    qvel = np.array(env.sim.qvel)
+    qvel = host(env.sim.live("qvel"))
     qvel[1, 6:] = 1e11  # beyond MuJoCo's bound on state values
-    env.sim.set_state(np.arange(2), np.array(env.sim.qpos), qvel, forward=False)
+    env.sim.set_state(np.arange(2), host(env.sim.live("qpos")), qvel, forward=False)
     _, _, reward, terminated, _, info = env.step(np.zeros((2, env.action_size)))
     assert list(info["errors"]) == [1] and "unstable" in info["errors"][1]
     assert terminated.tolist() == [False, True] and reward[1] == 0.0
-    assert np.isfinite(env.sim.qvel).all() and np.abs(env.sim.qvel[1]).max() < 1e3  # reset
+    qvel = host(env.sim.live("qvel"))
+    assert np.isfinite(qvel).all() and np.abs(qvel[1]).max() < 1e3  # reset
     _, _, _, terminated, _, info = env.step(np.zeros((2, env.action_size)))
     assert not info["errors"] and not terminated.any()
 
@@ -271,7 +272,7 @@ def test_snapshots_restore_across_backends():
     np.testing.assert_allclose(warp.sim.qpos, native.sim.qpos, atol=1e-6)
     arrays, meta = warp.snapshot()
     native.restore(arrays, meta)
-    np.testing.assert_allclose(native.observe()[0], warp.observe()[0], atol=1e-4)
+    np.testing.assert_allclose(native.observe()[0], host(warp.observe()[0]), atol=1e-4)
 
 
 def test_a_model_feature_warp_lacks_is_a_value_error_naming_it():
@@ -285,7 +286,7 @@ def test_a_model_feature_warp_lacks_is_a_value_error_naming_it():
         physics.make_physics("warp", "humanoid", 1, 240.0, 30.0, edit=noslip_discrete)
 
 
-def test_the_imitation_task_on_warp_runs_in_torch_without_host_copies():
+def test_the_imitation_and_heading_tasks_on_warp_run_in_torch_without_host_copies():
     """backend='warp' runs the imitation task's logic in torch on the physics' device: the
     observations, rewards, terms and flags are tensors there, the physics' arrays are read as
     zero-copy views (the host copies stay as they were until a snapshot brings them up to date),
@@ -308,6 +309,8 @@ def test_the_imitation_task_on_warp_runs_in_torch_without_host_copies():
     assert np.array_equal(env.sim.qpos, host_qpos) and np.abs(live - host_qpos).max() > 1e-3  # no copy per step
     arrays, _ = env.snapshot()
     np.testing.assert_array_equal(arrays["sim.qpos"], live.astype(np.float32).astype(np.float64))
+    # heading's logic is written for torch too; carry's, dribble's and the Ant's not yet
+    assert make("heading", "warp", num_envs=2).torch_arrays and not make("carry", "warp", num_envs=2).torch_arrays
     vec = gymnasium.make_vec("primo/Imitation-v0", num_envs=2, seed=0, clips=CLIPS, backend="warp", device="cpu")
     obs, _ = vec.reset(seed=0)
     obs, reward, terminated, truncated, _ = vec.step(torch.zeros(2, env.action_size))

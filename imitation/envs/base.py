@@ -55,6 +55,9 @@ class BatchEnv:
     """
 
     diagnostics: tuple[str, ...] = ()
+    #: whether the task's env logic is written for torch too (``arrays``' namespace): on a
+    #: backend with device arrays (warp) it then runs there, ``torch_arrays`` True
+    torch_logic = False
     torch_arrays = False
     _snapshot_fields: tuple[str, ...] = ("steps",)
 
@@ -63,6 +66,8 @@ class BatchEnv:
                       device: str = "cpu") -> PhysicsBackend:
         self.sim = make_physics(backend, character, num_envs, physics_hz, control_hz, nthread, edit, device)
         self.backend, self.device = backend, device
+        if self.torch_logic and hasattr(self.sim, "use_device_arrays"):
+            self._use_torch_arrays()
         self.character = self.sim.character
         self.model = self.sim.model
         self.num_envs = num_envs
@@ -182,7 +187,7 @@ class BatchEnv:
                    info: dict) -> tuple[np.ndarray, np.ndarray]:
         """Reset the finished environments: their last observations (rows of ``state``,
         ``goal``) go into ``info`` with their ids, their rows become the new episodes' first."""
-        done = np.flatnonzero(terminated | truncated)
+        done = self._nonzero(terminated | truncated)
         if len(done):
             info["final_state"], info["final_goal"], info["done"] = state[done], goal[done], done
             self._reset_envs(done)

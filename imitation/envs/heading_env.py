@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import namespace
 from .transfer_env import TransferConfig, TransferEnv
 
 
@@ -39,36 +40,39 @@ class HeadingConfig(TransferConfig):
 
 def heading_reward(speed_along: np.ndarray, target_speed: float, speed_weight: float) -> np.ndarray:
     """exp(-speed_weight * (speed_along - target_speed)^2): 1 at the target speed along the
-    heading, (...) from ``speed_along`` (...) m/s."""
-    return np.exp(-speed_weight * np.square(speed_along - target_speed))
+    heading, (...) from ``speed_along`` (...) m/s (numpy or torch)."""
+    return namespace(speed_along).exp(-speed_weight * (speed_along - target_speed) ** 2)
 
 
 class HeadingEnv(TransferEnv):
     """``TransferEnv`` with a turning target heading: ``theta`` (N,) rad, world frame."""
 
     Config = HeadingConfig
+    torch_logic = True
     goal_size = 2
     diagnostics = ("speed_along",)  # m/s of the centre of mass along the target heading
     _snapshot_fields = TransferEnv._snapshot_fields + ("theta",)
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
                  config: HeadingConfig | None = None, *, backend: str = "native", device: str = "cpu"):
-        self.theta = np.zeros(num_envs)
         super().__init__(character, num_envs, seed, config, backend=backend, device=device)
+        self.theta = self._array(np.zeros(num_envs))
 
     def _reset_task(self, ids, qpos, qvel) -> None:
-        self.theta[ids] = self.rng.uniform(0.0, 2.0 * math.pi, size=len(ids))
+        self.theta[ids] = self._array(self.rng.uniform(0.0, 2.0 * math.pi, size=len(ids)))
 
     def _goal(self, ids, lin, ang) -> np.ndarray:
         relative = self.theta[ids] - self.root_frame(ids)[1]
-        return np.stack([np.cos(relative), -np.sin(relative)], axis=1)
+        xp = namespace(relative)
+        return xp.stack([xp.cos(relative), -xp.sin(relative)], axis=1)
 
     def _reward_terms(self, com_velocity: np.ndarray) -> dict[str, np.ndarray]:
         cfg = self.config
-        along = com_velocity[:, 0] * np.cos(self.theta) + com_velocity[:, 1] * np.sin(self.theta)
+        xp = namespace(self.theta)
+        along = com_velocity[:, 0] * xp.cos(self.theta) + com_velocity[:, 1] * xp.sin(self.theta)
         return {"reward": heading_reward(along, cfg.target_speed, cfg.speed_weight), "speed_along": along}
 
     def _after_step(self) -> None:
         m = self.config.max_turn
-        self.theta += self.rng.uniform(-m, m, size=self.num_envs)
+        self.theta += self._array(self.rng.uniform(-m, m, size=self.num_envs))
 

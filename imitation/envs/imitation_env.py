@@ -63,6 +63,7 @@ class ImitationEnv(BatchEnv):
     """
 
     Config = ImitationConfig
+    torch_logic = True
     _snapshot_fields = ("clip", "frame", "steps", "yaw", "offset", "_fresh", "_ahead_rows")
 
     def __init__(self, character: str, clips: list, num_envs: int = 16, seed: int | None = None,
@@ -73,8 +74,6 @@ class ImitationEnv(BatchEnv):
         ch = self.character
         model = ch.model
         self.ref = build_reference(ch, load_motions(ch, list(clips), cfg.control_hz), cfg.control_hz)
-        if backend == "warp":
-            self._use_torch_arrays()
         # the reference as the env logic reads it: the host's, or a copy on the device
         self._ref = self.ref.on_device(self._torch_device) if self.torch_arrays else self.ref
         self.state_size = ch.state_size

@@ -207,7 +207,8 @@ class BatchPhysics:
         """A live field (qpos, qvel, xpos, xquat, cvel, subtree_com, sensordata, ...) as the env
         logic reads it: the host array, or where a backend keeps the env logic on its device
         (``WarpSimulation.use_device_arrays``) a float64 torch tensor there."""
-        return getattr(self, name)
+        value = getattr(self, name, None)
+        return self.data(name) if value is None else value
 
     def body_velocities(self, ids: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """World linear velocity at each body's origin and angular velocity, (n, nbody, 3) each,

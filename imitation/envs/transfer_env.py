@@ -21,6 +21,11 @@ so that the lowest geom of the character touches the ground. An episode ends (te
 other than the feet touches the ground (``Simulation.ground_contact``), when MuJoCo fails in
 that simulation, on a non-finite action or state; it is truncated at ``episode_seconds``.
 Finished environments reset inside the same step (``base.BatchEnv``).
+
+A task whose own logic is written against ``arrays``' namespace (``torch_logic``: heading) runs
+in torch on the warp backend's device, as the imitation task does; start states are drawn on the
+host (the native backend's draws) and the reset worlds' geom poses come to the host to lower
+them onto the ground, on the steps that reset some.
 """
 from __future__ import annotations
 
@@ -34,6 +39,7 @@ from motion import quaternion as quat
 from motion.characters import geom_z_extent
 from motion.characters import load as load_character
 
+from .arrays import copy, namespace
 from .base import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ, BatchEnv
 from .features import heading, state_features, yaw_quat
 from .pd_targets import PDTargets
@@ -92,7 +98,7 @@ class TransferEnv(BatchEnv, ABC):
         self._character_geoms = np.flatnonzero((model.geom_bodyid >= 1) & (model.geom_bodyid < 1 + B))
         self._max_steps = int(round(cfg.episode_seconds * cfg.control_hz))
         self._geom_xpos, self._geom_xmat = self.sim.data("geom_xpos"), self.sim.data("geom_xmat")
-        self.steps = np.zeros(num_envs, dtype=np.int64)
+        self.steps = self._array(np.zeros(num_envs, dtype=np.int64))
         self._reference = self._start_reference(character, cfg)
 
     # --- what a task defines ----------------------------------------------------------------
@@ -192,7 +198,8 @@ class TransferEnv(BatchEnv, ABC):
         qpos, qvel = self._start_states(len(ids))
         self._reset_task(ids, qpos, qvel)
         self._set_start_state(ids, qpos, qvel)
-        lowest = geom_z_extent(self.model, geom_xpos=self._geom_xpos[ids], geom_xmat=self._geom_xmat[ids])[0]
+        lowest = geom_z_extent(self.model, geom_xpos=self._host(self.sim.live("geom_xpos")[ids]),
+                               geom_xmat=self._host(self.sim.live("geom_xmat")[ids]))[0]
         qpos[:, self._root_z] -= lowest[:, self._character_geoms].min(axis=1)
         self._set_start_state(ids, qpos, qvel)
 
@@ -207,18 +214,18 @@ class TransferEnv(BatchEnv, ABC):
 
     def com(self) -> np.ndarray:
         """(N, 3) the character's whole-body centre of mass, world frame (m)."""
-        return self.sim.subtree_com[:, 1]
+        return self.sim.live("subtree_com")[:, 1]
 
     def root_frame(self, ids=slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """The heading frames of simulations ``ids``: root positions (k, 3) and yaws (k,) rad."""
-        return self.sim.xpos[ids, 1], heading(self.sim.xquat[ids, 1])
+        return self.sim.live("xpos")[ids, 1], heading(self.sim.live("xquat")[ids, 1])
 
     def observe(self, ids=slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """(state (k, S), goal (k, G)) of simulations ``ids`` (all by default) in their current
         states (after ``step``, ``reset``, or a ``sim.set_state`` of one's own)."""
         lin, ang = self.sim.body_velocities(ids)
         c = self._bodies
-        state = state_features(self.sim.xpos[ids, c], self.sim.xquat[ids, c], lin[:, c], ang[:, c])
+        state = state_features(self.sim.live("xpos")[ids, c], self.sim.live("xquat")[ids, c], lin[:, c], ang[:, c])
         return state, self._goal(ids, lin, ang)
 
     # --- the API (snapshot, restore and reset: BatchEnv's) -----------------------------------
@@ -233,14 +240,14 @@ class TransferEnv(BatchEnv, ABC):
         ``final_state``/``final_goal``/``done`` for finished environments and ``errors`` (per
         simulation messages: MuJoCo failures, non-finite actions and states)."""
         actions, errors = self._checked_actions(actions)
-        com_before = self.com()[:, :2].copy()
+        com_before = copy(self.com()[:, :2])
         self._before_step()
         self._step_physics(self.pd.targets(actions), errors)
         self.steps += 1
         failed_now = self._failures(errors)
         with np.errstate(invalid="ignore"):  # a failed simulation's terms are NaN, and replaced
             terms = self._reward_terms((self.com()[:, :2] - com_before) / self.sim.dt)
-        terms = {k: np.where(failed_now, 0.0, v) for k, v in terms.items()}
+        terms = {k: namespace(v).where(failed_now, 0.0, v) for k, v in terms.items()}
         reward = terms.pop("reward")
         self._after_step()
         terminated = self.sim.ground_contact() | failed_now

@@ -43,7 +43,8 @@ from .physics import BatchPhysics, StepErrors, compile_character
 INPUTS = ("qpos", "qvel", "ctrl", "qacc_warmstart", "time", "mocap_pos", "mocap_quat", "eq_active",
           "qfrc_applied", "xfrc_applied")
 #: Fields the device-array mode reads and writes as torch views.
-VIEWS = ("qpos", "qvel", "ctrl", "xpos", "xquat", "cvel", "subtree_com", "sensordata", "time", "qacc_warmstart")
+VIEWS = ("qpos", "qvel", "ctrl", "xpos", "xquat", "cvel", "subtree_com", "sensordata", "time", "qacc_warmstart",
+         "geom_xpos", "geom_xmat")
 #: MuJoCo's bound on state values (mjMAXVAL): beyond it the native backend resets a simulation.
 MAX_VALUE = 1e10
 #: Contacts and constraint rows allocated per world: a humanoid lying flat has about 30 contacts.
@@ -224,7 +225,8 @@ class WarpSimulation(BatchPhysics):
 
     def live(self, name: str):
         if self.device_arrays:
-            return self._views[name].double()
+            view = self._views[name]
+            return (view.reshape(view.shape[:2] + (9,)) if view.ndim == 4 else view).double()  # matrices flat
         return super().live(name)
 
     def _index(self, ids):
