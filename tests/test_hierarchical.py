@@ -108,6 +108,9 @@ def test_the_ppo_loop_holds_the_choice_and_counts_environment_steps(tmp_path):
     run = run_ppo(env, policy, cfg, tmp_path, state_norm=RunningNorm(env.state_size), goal_norm=RunningNorm(
         env.goal_size), meta={"character": "humanoid", "task": "heading"}, progress=False)
     assert run["samples"] == 128 and len(seen) == 32   # 2 iterations x 16 steps x 4 envs: environment steps
+    decided = torch.stack([sample[:, -1] for _, sample, _ in seen])
+    assert [r["choices"] for r in run["rows"]] == [int(decided[:16].sum()), int(decided[16:].sum())]   # policy steps
+    assert 0 < run["rows"][0]["choices"] < 64
     for memory, sample, done in seen:
         held, age, choice, decided = memory[:, 0], memory[:, 1], sample[:, -2], sample[:, -1]
         due = (held < 0) | (age >= 5)

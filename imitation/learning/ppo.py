@@ -358,6 +358,8 @@ def run_ppo(env, policy: nn.Module, cfg: PPOConfig, out: str | Path, *, state_no
             row.update(diagnostics)
             row.update({k: float(v) / max(n_mb, 1) for k, v in stats.items()})
             row["minibatches"] = n_mb  # fewer than epochs x batch / minibatch when target_kl ended the update
+            if M:  # a held-choice model's choices made (the gating's policy steps, the option-critic's switches)
+                row["choices"] = int(b_a[..., -1].sum())
             rows.append(row)
             if time.perf_counter() - written["at"] >= LOG_FILES_EVERY_S:
                 write_log_files()
