@@ -215,8 +215,10 @@ class LearningCurve(BaseModel):
 class PrimitiveSetSummary(BaseModel):
     id: str
     character: str
-    model: str = Field("mcp", description="the pre-trained model: mcp, moe, latent or finetune")
-    k: int | None = Field(description="primitives (MCP, MOE); null for the latent and finetune models")
+    model: str = Field("mcp", description="the pre-trained model: mcp, moe, latent, finetune, hierarchical or "
+                                          "option_critic")
+    k: int | None = Field(description="primitives (MCP, MOE, hierarchical) or options (option_critic); null for the "
+                                      "latent and finetune models")
     state_size: int
     goal_size: int | None
     action_size: int

@@ -283,3 +283,15 @@ def test_the_deterministic_actor_holds_its_choice_and_starts_anew(hierarchical_s
     assert decided.all(dim=1).tolist() == [True, False, False, True, False, True, False, False]
     assert not decided[[1, 2, 4, 6, 7]].any()
     assert torch.equal(choice[1], choice[0]) and torch.equal(choice[2], choice[0]) and torch.equal(choice[4], choice[3])
+
+
+def test_primo_eval_plays_one_primitive_and_says_how_for_the_set(hierarchical_set, capsys):
+    from primo import cli
+    out, clips, _ = hierarchical_set
+    capsys.readouterr()
+    assert cli.main(["eval", "--primitives", str(out / "primitives"), "--clips", str(clips[0][0])]) == 1
+    assert "evaluate one with `primo eval --run RUN/primitive_I" in capsys.readouterr().err
+    assert cli.main(["eval", "--run", str(out / "primitive_0"), "--clips", str(clips[0][0]), "--episodes", "2",
+                     "--num-envs", "2", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert 0.0 <= report["policy"]["mean_reward_per_step"] <= 1.0 and report["policy"]["episodes"] >= 2

@@ -54,7 +54,10 @@ def load_primitive_set(path: str | Path) -> tuple[Actor, dict]:
     """The deterministic actor of a primitive set (folder or bundled name) on its pre-training
     task: its primitives composed by the gating network they were pre-trained with. Returns the
     actor and the set's manifest."""
-    from .primitive_set import composed_policy, load_pretrain_gating
+    from .primitive_set import composed_policy, load_pretrain_gating, model_of, read_manifest
+    if model_of(read_manifest(path))[0] == "hierarchical" and read_manifest(path)["k"] > 1:
+        raise ValueError(f"{path}: a hierarchical set's primitives were each pre-trained on their own clips, with "
+                         "no gating: evaluate one with `primo eval --run RUN/primitive_I --clips ITS_CLIPS`")
     gating = load_pretrain_gating(path)
     goal_norm = RunningNorm.from_tensors(gating, "goal_norm.")
     policy, state_norm, manifest = composed_policy(path, goal_norm.mean.shape[0], gating=gating, pretraining=True)

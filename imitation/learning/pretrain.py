@@ -63,7 +63,8 @@ def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path
     baseline, which learns each transfer task from scratch; ``clips`` then only if it takes them).
     Writes into the run folder ``out_dir`` (``RunFolder``: checkpoint, metrics,
     learning curve, tensorboard/) and, for a model that pre-trains a primitive set
-    (``primitive_set.MODELS``: mcp, moe, latent, finetune), the set ``primitives/`` with the rest
+    (``primitive_set.MODELS``: mcp, moe, latent, finetune, hierarchical (one primitive: see
+    ``hierarchical``), option_critic), the set ``primitives/`` with the rest
     of the pre-trained policy beside it; ``licence``: the terms its weights are under, for its
     manifest (weights inherit the terms of the motion they learnt from); ``init``: a primitive
     set to start from instead of fresh weights (``initial_model``; recorded in the checkpoint and
