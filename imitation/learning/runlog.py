@@ -41,6 +41,7 @@ def plot_learning_curve(path: Path, rows: list[dict]) -> None:
     import matplotlib
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
+    from matplotlib.ticker import EngFormatter
     samples = [r["samples"] for r in rows]
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     a.plot(samples, [r["reward"] for r in rows], label="reward / step")
@@ -51,6 +52,8 @@ def plot_learning_curve(path: Path, rows: list[dict]) -> None:
     a.set_xlabel("samples"), a.set_ylabel("mean reward per step"), a.legend(fontsize=8)
     b.plot(samples, [r["episode_length"] for r in rows])
     b.set_xlabel("samples"), b.set_ylabel("mean episode length (steps)")
+    for ax in (a, b):  # 200k, 1M: plain integers run into each other past a few hundred thousand
+        ax.xaxis.set_major_formatter(EngFormatter(sep=""))
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=80)
