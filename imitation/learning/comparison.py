@@ -12,8 +12,8 @@ deterministic, next to uniform random actions), cached in the run folder's ``eva
 and the start), checks each row trained one budget and no seed twice, and gives each cell's mean
 and sample standard deviation (ddof=1) over seeds of the evaluated reward per step in [0, 1];
 ``plot_curves`` draws the cells' learning curves (mean over seeds with a +-1 sample std band,
-x = environment steps), as the paper's Figure 9. ``k_sets`` pre-trains the MCP sets of the k
-ablation (k = 4, 8, 16, 32 primitives) that a grid then transfers.
+x = environment steps), as the paper's Figure 9. ``pretrained_sets`` pre-trains the sets a grid
+then transfers: each model's per character, and the MCP sets of the k ablation (k = 4, 8, 16, 32).
 
 Imports neither torch nor MuJoCo itself (the functions that need them import them).
 """
@@ -284,72 +284,96 @@ def grid(tasks: list[str], sets: list[str], seeds: list[int], budget: int, out: 
 
 
 @dataclass(frozen=True)
-class KSet:
-    """One MCP set of the k ablation: its character, k, run folder (the set is its primitives/)
-    and the minutes its pre-training took (None when it was there)."""
+class PretrainedSet:
+    """One set a grid pre-trains: its character, model, k (MCP's in the k ablation; else the
+    preset's), run folder (the set is its primitives/) and the minutes its pre-training took
+    (None when it was there)."""
 
     character: str
-    k: int
+    model: str
+    k: int | None
     folder: Path
     minutes: float | None
     config: dict
 
 
-def k_sets(characters: list[str], ks: list[int], budget: int, out: str | Path, clips: list, *,
-           preset: str | None = None, overrides: dict | None = None, seed: int = 0,
-           progress: bool = False) -> list[KSet]:
-    """The MCP sets the k ablation (Table 2's MCP with k = 4, 8, 16, 32 primitives) transfers:
-    for each character and k, MCP with k primitives pre-trained for ``budget`` samples on the
-    character's pre-training task (imitation of ``clips``: the biped takes the humanoid's; the
-    Ant's direction task takes none) into ``out/sets/mcp_kK_CHARACTER`` (its set is the run's
-    ``primitives/``), with ``preset`` (default the paper's ``mcp_CHARACTER``, Table 5), then
-    ``overrides`` (PPOConfig fields), k, budget and seed. A finished set is kept after checking it
-    is of this request (character, k, budget); an unfinished run continues from its checkpoint."""
+def pretrained_sets(characters: list[str], models: list[str], budget: int, out: str | Path, clips: list, *,
+                    ks: list[int] | None = None, preset: str | None = None, overrides: dict | None = None,
+                    seed: int = 0, progress: bool = False) -> tuple[list[PretrainedSet], list[str]]:
+    """The sets a grid transfers, pre-trained for ``budget`` samples each (the hierarchical
+    model: each primitive) on the character's pre-training task (imitation of ``clips``: the biped
+    takes the humanoid's; the Ant's direction task takes none): for each character and model of
+    ``primitive_set.MODELS`` in ``models``, the paper's preset ``MODEL_CHARACTER`` (or ``preset``),
+    then ``overrides``, budget and seed, into ``out/sets/MODEL_CHARACTER``; with ``ks``, MCP once
+    per k (the k ablation: ``out/sets/mcp_kK_CHARACTER``); the hierarchical model one primitive
+    per clip (``hierarchical``). A model without a preset for a character (Table 8 has no T-Rex)
+    is skipped, as Table 2's "-". A finished set is kept after checking it is of this request
+    (character, model, k, budget); an unfinished run continues from its checkpoint. Returns the
+    sets and the skipped (model, character) pairs as "MODEL_CHARACTER"."""
     import time
 
     from imitation.envs import tasks as registry
 
     from .config import load_preset, preset_names
+    from .hierarchical import pretrain_hierarchical, primitive_clips
     from .pretrain import pretrain
-    from .primitive_set import MANIFEST, read_manifest
-    done = []
+    from .primitive_set import MANIFEST, MODELS, model_of, read_manifest
+    for model in models:
+        if model not in MODELS:
+            raise ValueError(f"unknown model {model!r} to pre-train; known: {', '.join(MODELS)} (and scratch, "
+                             "which trains on the task itself)")
+    for k in ks or []:
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise ValueError(f"k must be a whole number >= 1, got {k!r}")
+    done, skipped = [], []
     for character in characters:
         if character not in registry.characters():
             raise ValueError(f"unknown character {character!r}; known: {', '.join(registry.characters())}")
-        name = preset or f"mcp_{character}"
-        if name not in preset_names():
-            raise ValueError(f"no preset {name!r} for MCP on the {character} (--pretrain-preset)")
         takes_clips = registry.get(registry.pretraining_task(character)).clips
         if takes_clips and not clips:
             raise ValueError(f"the {character} pre-trains by imitation: give its clips (--clips)")
-        fields = {f.name for f in dataclasses.fields(load_preset(name))}
-        for key in overrides or {}:
-            if key not in fields or key in ("policy", "policy_options", "budget", "seed"):
-                raise ValueError(f"--pretrain-override {key}: unknown or fixed setting")
-        for k in ks:
-            if isinstance(k, bool) or not isinstance(k, int) or k < 1:
-                raise ValueError(f"k must be a whole number >= 1, got {k!r}")
+        for model in models:
+            name = preset or f"{model}_{character}"
+            if name not in preset_names():
+                if preset is not None or model == "mcp":
+                    raise ValueError(f"no preset {name!r} for {model} on the {character} (--pretrain-preset)")
+                skipped.append(f"{model}_{character}")
+                continue
             base = load_preset(name)
-            config = dataclasses.replace(base, **(overrides or {}), policy="mcp",
-                                         policy_options={**base.policy_options, "k": k}, budget=budget,
-                                         seed=seed).validate()
-            folder = RunFolder(Path(out) / "sets" / f"mcp_k{k}_{character}")
-            minutes = None
-            if (folder.primitives / MANIFEST).is_file():
-                m = read_manifest(folder.primitives)
-                if (m["character"], m["k"], m["budget"]) != (character, k, budget):
-                    raise ValueError(f"{folder.path}: holds a set of the {m['character']}, k {m['k']}, budget "
-                                     f"{m['budget']:,}, not of the {character}, k {k}, budget {budget:,}")
-            else:
-                began = time.perf_counter()
-                result = pretrain(character, list(clips) if takes_clips else [], config, folder.path,
-                                  resume=folder.checkpoint.is_file(), progress=progress)
-                if result["stopped"]:
-                    raise ValueError(f"{folder.path}: pre-training stopped before its budget")
-                minutes = (time.perf_counter() - began) / 60
-            done.append(KSet(character, k, folder.path, minutes, dataclasses.asdict(config)))
-    return done
-
+            if base.policy != model:
+                raise ValueError(f"preset {name!r} trains {base.policy}, not {model}")
+            fields = {f.name for f in dataclasses.fields(base)}
+            for key in overrides or {}:
+                if key not in fields or key in ("policy", "policy_options", "budget", "seed"):
+                    raise ValueError(f"--pretrain-override {key}: unknown or fixed setting")
+            for k in (ks if model == "mcp" and ks else [None]):
+                options = base.policy_options if k is None else {**base.policy_options, "k": k}
+                config = dataclasses.replace(base, **(overrides or {}), policy_options=options, budget=budget,
+                                             seed=seed).validate()
+                folder = RunFolder(Path(out) / "sets" / (f"mcp_k{k}_{character}" if k else f"{model}_{character}"))
+                minutes = None
+                if (folder.primitives / MANIFEST).is_file():
+                    m = read_manifest(folder.primitives)
+                    got = (m["character"], model_of(m)[0], m["k"] if k else None, m["budget"])
+                    if got != (character, model, k, budget):
+                        raise ValueError(f"{folder.path}: holds a set of the {got[0]} ({got[1]}, k {m['k']}, budget "
+                                         f"{got[3]:,}), not of the {character} ({model}"
+                                         f"{f', k {k}' if k else ''}, budget {budget:,})")
+                else:
+                    began = time.perf_counter()
+                    corpus = list(clips) if takes_clips else []
+                    if model == "hierarchical":
+                        result = pretrain_hierarchical(character, primitive_clips(corpus, None), config, folder.path,
+                                                       resume=True, progress=progress)
+                    else:
+                        result = pretrain(character, corpus, config, folder.path, resume=folder.checkpoint.is_file(),
+                                          progress=progress)
+                    if result["stopped"]:
+                        raise ValueError(f"{folder.path}: pre-training stopped before its budget")
+                    minutes = (time.perf_counter() - began) / 60
+                k_of = read_manifest(folder.primitives)["k"]
+                done.append(PretrainedSet(character, model, k_of, folder.path, minutes, dataclasses.asdict(config)))
+    return done, skipped
 
 def figures(report: dict) -> dict:
     """The README's columns from one ``evaluate_gating`` report: reward per step (in [0, 1]),

@@ -102,20 +102,25 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a grid's hyperparameters (as for primo transfer; default fast_transfer)")
     p.add_argument("--override", type=key_value, action="append", default=[], metavar="KEY=VALUE",
                    help="a grid's PPO setting over the preset (repeatable)")
+    p.add_argument("--models", type=comma_list, metavar="M[,M...]",
+                   help="models to pre-train a set of for each of --characters at the grid's --budget (the paper's "
+                        "preset MODEL_CHARACTER, or --pretrain-preset; seed 0; hierarchical: one primitive per clip "
+                        "of --clips, --budget each) into OUT/sets/MODEL_CHARACTER, then added to the grid's sets "
+                        "(--sets then optional); scratch adds scratch:CHARACTER; a model without a preset for a "
+                        "character is skipped (Table 2's -), e.g. scratch,finetune,hierarchical,option_critic,moe,"
+                        "latent,mcp")
     p.add_argument("--k", type=comma_list, metavar="K[,K...]",
-                   help="the k ablation: for each of --characters and each k, MCP with k primitives pre-trained "
-                        "at the grid's --budget (preset --pretrain-preset, default the paper's mcp_CHARACTER; seed 0) "
-                        "into OUT/sets/mcp_kK_CHARACTER, then added to the grid's sets (--sets then optional), "
-                        "e.g. 4,8,16,32")
+                   help="the k ablation: MCP pre-trained once per k (OUT/sets/mcp_kK_CHARACTER) for each of "
+                        "--characters, as --models mcp would (which --k implies), e.g. 4,8,16,32")
     p.add_argument("--characters", type=comma_list, metavar="C[,C...]",
-                   help="with --k: the characters to pre-train the sets for, e.g. humanoid,biped")
+                   help="with --models or --k: the characters to pre-train the sets for, e.g. humanoid,biped")
     p.add_argument("--clips", nargs="+", type=Path, default=[], metavar="DIR|FILE",
-                   help="with --k: the pre-training corpus (as for primo pretrain; the biped takes the humanoid's, "
-                        "the ant none)")
+                   help="with --models or --k: the pre-training corpus (as for primo pretrain; the biped takes the "
+                        "humanoid's, the ant none)")
     p.add_argument("--pretrain-preset", metavar="NAME",
-                   help="with --k: the pre-training preset (default mcp_CHARACTER, the paper's Table 5)")
+                   help="with --models or --k: the pre-training preset (default MODEL_CHARACTER, the paper's)")
     p.add_argument("--pretrain-override", type=key_value, action="append", default=[], metavar="KEY=VALUE",
-                   help="with --k: a PPO setting of the pre-training over its preset (repeatable)")
+                   help="with --models or --k: a PPO setting of the pre-training over its preset (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="a grid's training without progress bars")
     p.add_argument("--episodes", type=int, default=32, help="episodes per evaluation (default 32, the README's)")
     p.add_argument("--eval-envs", type=int, default=16,
@@ -289,18 +294,20 @@ def run_compare(args) -> int:
     if args.plot is not None and args.plot.suffix.lower() != ".png":
         raise ValueError(f"--plot {args.plot}: must be a .png file")
     grid_given = [f"--{f}" for f in GRID_FLAGS if getattr(args, f) is not None]
-    if args.runs and (grid_given or args.k):
-        raise ValueError(f"give finished RUN_DIRs or a grid ({', '.join(grid_given or ['--k'])}), not both")
-    needed = [f for f in GRID_FLAGS if not (f == "sets" and args.k)]   # the k ablation brings its own sets
+    pretraining = bool(args.k or args.models)
+    if args.runs and (grid_given or pretraining):
+        raise ValueError(f"give finished RUN_DIRs or a grid ({', '.join(grid_given or ['--models/--k'])}), not both")
+    needed = [f for f in GRID_FLAGS if not (f == "sets" and pretraining)]   # pre-training brings its own sets
     if not args.runs and any(getattr(args, f) is None for f in needed):
         missing = [f"--{f}" for f in needed if getattr(args, f) is None]
         raise ValueError("give finished RUN_DIRs, or a grid to train: " + ", ".join(missing) + " missing")
     for flag, value in (("--characters", args.characters), ("--clips", args.clips),
                         ("--pretrain-preset", args.pretrain_preset), ("--pretrain-override", args.pretrain_override)):
-        if value and not args.k:
-            raise ValueError(f"{flag}: for the k ablation (--k)")
-    if args.k and not args.characters:
-        raise ValueError("--k: give --characters, the characters to pre-train the sets for")
+        if value and not pretraining:
+            raise ValueError(f"{flag}: for pre-training sets (--models, --k)")
+    if pretraining and not args.characters:
+        raise ValueError(f"{'--models' if args.models else '--k'}: give --characters, the characters to pre-train "
+                         "the sets for")
     say = (lambda run: None) if args.json else (
         lambda run: print(f"evaluating {run.path} ...", file=sys.stderr, flush=True))
     trained = []
@@ -339,9 +346,8 @@ def train_grid(args) -> list[dict]:
         raise ValueError(f"--seeds: a seed given twice ({' '.join(map(str, args.seeds))})")
     preset, overrides = preset_and_overrides(args.preset, dict(args.override))
     sets = [resolve_set(s) for s in args.sets or []]
-    if args.k:
-        from imitation.learning.run_folder import RunFolder
-        sets += [str(RunFolder(p["folder"]).primitives) for p in pretrain_k_sets(args)]
+    if args.k or args.models:
+        sets += pretrain_sets(args)
     try:
         runs = comparison.grid(args.tasks, sets, args.seeds, args.budget, args.out, modes=tuple(args.modes),
                                start=args.start, preset=preset, overrides=overrides)
@@ -359,26 +365,42 @@ def train_grid(args) -> list[dict]:
     return done
 
 
-def pretrain_k_sets(args) -> list[dict]:
-    """The k ablation's MCP sets (``comparison.k_sets``), pre-trained or kept; kept on ``args``
-    for the grid's manifest (each set's character, k, folder, config and minutes)."""
+def pretrain_sets(args) -> list[str]:
+    """The sets of --models and --k (``comparison.pretrained_sets``), pre-trained or kept, and
+    scratch:CHARACTER for scratch; what was pre-trained is kept on ``args`` for the grid's
+    manifest (each set's character, model, k, folder, config and minutes)."""
     from imitation.learning import comparison
+    from imitation.learning.run_folder import RunFolder
     from primo.commands.train_commands import clip_files
-    try:
-        ks = [int(k) for k in args.k]
-    except ValueError:
-        raise ValueError(f"--k: whole numbers, e.g. 4,8,16,32; got {','.join(args.k)}") from None
-    if len(set(ks)) < len(ks) or min(ks) < 1:
-        raise ValueError(f"--k: each k once, at least 1; got {','.join(args.k)}")
+    ks = None
+    if args.k:
+        try:
+            ks = [int(k) for k in args.k]
+        except ValueError:
+            raise ValueError(f"--k: whole numbers, e.g. 4,8,16,32; got {','.join(args.k)}") from None
+        if len(set(ks)) < len(ks) or min(ks) < 1:
+            raise ValueError(f"--k: each k once, at least 1; got {','.join(args.k)}")
+    models = list(dict.fromkeys(args.models or ["mcp"]))
+    if ks and "mcp" not in models:
+        raise ValueError("--k: the k ablation is MCP's; add mcp to --models")
+    trained = [m for m in models if m != "scratch"]
     if not args.json:
-        print(f"k ablation: MCP sets with k = {', '.join(map(str, ks))} for {', '.join(args.characters)}",
+        ablation = f" (mcp with k = {', '.join(map(str, ks))})" if ks else ""
+        print(f"pre-training sets of {', '.join(trained)}{ablation} for {', '.join(args.characters)}",
               file=sys.stderr, flush=True)
-    sets = comparison.k_sets(args.characters, ks, args.budget, args.out, clip_files(args.clips) if args.clips else [],
-                             preset=args.pretrain_preset, overrides=dict(args.pretrain_override),
-                             progress=not (args.no_progress or args.json))
-    args.pretrained = [{"character": s.character, "k": s.k, "folder": str(s.folder), "config": s.config,
-                        "training_minutes": s.minutes} for s in sets]
-    return args.pretrained
+    try:
+        sets, skipped = comparison.pretrained_sets(
+            args.characters, trained, args.budget, args.out, clip_files(args.clips) if args.clips else [], ks=ks,
+            preset=args.pretrain_preset, overrides=dict(args.pretrain_override),
+            progress=not (args.no_progress or args.json))
+    except ValueError as e:
+        raise ValueError(f"--models: {e}" if str(e).startswith("unknown model") else str(e)) from None
+    if skipped and not args.json:
+        print(f"no preset, skipped (Table 2's -): {', '.join(skipped)}", file=sys.stderr, flush=True)
+    args.pretrained = [{"character": s.character, "model": s.model, "k": s.k, "folder": str(s.folder),
+                        "config": s.config, "training_minutes": s.minutes} for s in sets]
+    scratch = [f"scratch:{c}" for c in args.characters] if "scratch" in models else []
+    return scratch + [str(RunFolder(s.folder).primitives) for s in sets]
 
 
 def transfer_command(trained: dict) -> str:
