@@ -180,7 +180,7 @@ def test_an_upload_is_checked_against_its_manifest_and_stored_by_content(service
         r = client.post("/v1/primitive-sets", content=buf.getvalue(), headers={"Content-Type": "application/zip"})
         assert r.status_code == status and (status == 201 or "'licence'" in r.json()["error"]["message"]), r.text
     listed = {s["id"]: s for s in client.get("/v1/primitive-sets").json()["items"]}
-    assert listed[r.json()["id"]]["licence"] == "CC BY-NC 4.0 (a test's terms)" and listed[set_id]["licence"] is None
+    assert listed[r.json()["id"]]["licence"] == "CC BY-NC 4.0 (a test's terms)" and listed[set_id]["licence"] == manifest["licence"]
 
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as z:
