@@ -286,7 +286,7 @@ def test_a_model_feature_warp_lacks_is_a_value_error_naming_it():
         physics.make_physics("warp", "humanoid", 1, 240.0, 30.0, edit=noslip_discrete)
 
 
-def test_the_imitation_and_heading_tasks_on_warp_run_in_torch_without_host_copies():
+def test_imitation_heading_and_dribble_on_warp_run_in_torch_without_host_copies():
     """backend='warp' runs the imitation task's logic in torch on the physics' device: the
     observations, rewards, terms and flags are tensors there, the physics' arrays are read as
     zero-copy views (the host copies stay as they were until a snapshot brings them up to date),
@@ -309,8 +309,9 @@ def test_the_imitation_and_heading_tasks_on_warp_run_in_torch_without_host_copie
     assert np.array_equal(env.sim.qpos, host_qpos) and np.abs(live - host_qpos).max() > 1e-3  # no copy per step
     arrays, _ = env.snapshot()
     np.testing.assert_array_equal(arrays["sim.qpos"], live.astype(np.float32).astype(np.float64))
-    # heading's logic is written for torch too; carry's, dribble's and the Ant's not yet
-    assert make("heading", "warp", num_envs=2).torch_arrays and not make("carry", "warp", num_envs=2).torch_arrays
+    # heading's and dribble's logic is written for torch too; carry's and the Ant's not yet
+    assert make("heading", "warp", num_envs=2).torch_arrays and make("dribble", "warp", num_envs=2).torch_arrays
+    assert not make("carry", "warp", num_envs=2).torch_arrays
     vec = gymnasium.make_vec("primo/Imitation-v0", num_envs=2, seed=0, clips=CLIPS, backend="warp", device="cpu")
     obs, _ = vec.reset(seed=0)
     obs, reward, terminated, truncated, _ = vec.step(torch.zeros(2, env.action_size))

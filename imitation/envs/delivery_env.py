@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import namespace
 from .transfer_env import TransferConfig, TransferEnv
 
 TERMS = ("r_cv", "r_cp", "r_bv", "r_bp")
@@ -48,9 +49,9 @@ class DeliveryEnv(TransferEnv):
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
                  config: DeliveryConfig | None = None, *, backend: str = "native", device: str = "cpu"):
-        self._object_before = np.zeros((num_envs, 2))
-        self._start_distance = np.zeros(num_envs)
         super().__init__(character, num_envs, seed, config, backend=backend, device=device)
+        self._object_before = self._array(np.zeros((num_envs, 2)))
+        self._start_distance = self._array(np.zeros(num_envs))
 
     def _delivery_target(self) -> np.ndarray:
         """(N, K) where each object must go, world frame (K = 3 a point, 2 a point on the ground)."""
@@ -58,18 +59,19 @@ class DeliveryEnv(TransferEnv):
 
     def _object_distance(self, ids=slice(None)) -> np.ndarray:
         """(k,) horizontal distance (m) from each object to its target."""
-        return np.linalg.norm(self._delivery_target()[ids, :2] - self.sim.xpos[ids, self._object, :2], axis=1)
+        offset = self._delivery_target()[ids, :2] - self.sim.live("xpos")[ids, self._object, :2]
+        return namespace(offset).sqrt((offset * offset).sum(axis=1))  # np.linalg.norm's own sum
 
     def _reset_envs(self, ids: np.ndarray) -> None:
         super()._reset_envs(ids)
         self._start_distance[ids] = self._object_distance(ids)
 
     def _before_step(self) -> None:
-        self._object_before[:] = self.sim.xpos[:, self._object, :2]
+        self._object_before[:] = self.sim.live("xpos")[:, self._object, :2]
 
     def _reward_terms(self, com_velocity: np.ndarray) -> dict[str, np.ndarray]:
         cfg = self.config
-        obj = self.sim.xpos[:, self._object]
+        obj = self.sim.live("xpos")[:, self._object]
         terms = delivery_terms(self.com(), com_velocity, obj, (obj[:, :2] - self._object_before) / self.sim.dt,
                                self._delivery_target(), cfg.target_speed, cfg.near, cfg.scales)
         terms["reward"] = sum(w * terms[k] for w, k in zip(cfg.weights, TERMS))
@@ -95,18 +97,19 @@ def delivery_terms(com: np.ndarray, com_velocity: np.ndarray, obj: np.ndarray, o
     and from the object to the target; metres, m/s. With ``near`` > 0 (m, horizontally; 0 is
     the paper's form) r_cv (r_bv) is 1 within ``near`` of the object (target): there is no
     farther to go (a character standing on the target with the ball would otherwise be paid to
-    push it away)."""
+    push it away). numpy or torch (``arrays``)."""
     c_cv, c_cp, c_bv, c_bp = scales
+    xp = namespace(obj)
 
     def towards(offset: np.ndarray, velocity: np.ndarray, scale: float) -> np.ndarray:
-        distance = np.linalg.norm(offset, axis=1)
-        speed = (offset * velocity).sum(axis=1) / np.maximum(distance, 1e-9)
-        return np.where(distance < near, 1.0, np.exp(-scale * np.square(np.maximum(0.0, target_speed - speed))))
+        distance = xp.sqrt((offset * offset).sum(axis=1))  # np.linalg.norm's own sum
+        speed = (offset * velocity).sum(axis=1) / distance.clip(min=1e-9)
+        return xp.where(distance < near, 1.0, xp.exp(-scale * (target_speed - speed).clip(min=0.0) ** 2))
 
     to_obj = obj[:, :2] - com[:, :2]
     to_target = target[:, :2] - obj[:, :2]
     K = target.shape[1]
     return {"r_cv": towards(to_obj, com_velocity, c_cv),
-            "r_cp": np.exp(-c_cp * np.square(to_obj).sum(axis=1)),
+            "r_cp": xp.exp(-c_cp * (to_obj ** 2).sum(axis=1)),
             "r_bv": towards(to_target, obj_velocity, c_bv),
-            "r_bp": np.exp(-c_bp * np.square(target - obj[:, :K]).sum(axis=1))}
+            "r_bp": xp.exp(-c_bp * ((target - obj[:, :K]) ** 2).sum(axis=1))}

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from .arrays import namespace, zeros
 from .delivery_env import DeliveryConfig, DeliveryEnv
 from .features import heading_frame
 
@@ -58,13 +59,14 @@ class DribbleEnv(DeliveryEnv):
     """``DeliveryEnv`` with a ball to dribble to ``target`` (N, 2) (humanoid, biped, T-Rex)."""
 
     Config = DribbleConfig
+    torch_logic = True
     goal_size = 16
     _snapshot_fields = DeliveryEnv._snapshot_fields + ("target",)
 
     def __init__(self, character: str = "humanoid", num_envs: int = 16, seed: int | None = None,
                  config: DribbleConfig | None = None, *, backend: str = "native", device: str = "cpu"):
-        self.target = np.zeros((num_envs, 2))
         super().__init__(character, num_envs, seed, config, backend=backend, device=device)
+        self.target = self._array(np.zeros((num_envs, 2)))
         self._ball = self._object = self.character.body_id(BALL)
         self._ball_qpos = int(self.model.jnt_qposadr[self.model.body_jntadr[self._ball]])
         self.clearance = self.footprint(2 * self.config.ball_radius) + self.config.ball_radius  # m
@@ -82,7 +84,8 @@ class DribbleEnv(DeliveryEnv):
     def _reset_task(self, ids, qpos, qvel) -> None:
         cfg = self.config
         ball = self._clear_of_character(self._around(np.zeros((len(ids), 2)), cfg.ball_distance), self.clearance)
-        self.target[ids] = self._around(ball, cfg.target_distance)
+        target = self._around(ball, cfg.target_distance)
+        self.target[ids] = self._array(target)
         b = self._ball_qpos
         qpos[:, b:b + 2] = ball
         qpos[:, b + 2] = cfg.ball_radius
@@ -90,11 +93,12 @@ class DribbleEnv(DeliveryEnv):
     def _goal(self, ids, lin, ang) -> np.ndarray:
         root, yaw = self.root_frame(ids)
         b = self._ball
-        target = np.concatenate([self.target[ids], np.zeros((len(root), 1))], axis=1)
-        positions = np.stack([target, self.sim.xpos[ids, b]], axis=1)
-        p, v, q = heading_frame(root, yaw, positions, np.stack([lin[:, b], ang[:, b]], axis=1),
-                                self.sim.xquat[ids, b][:, None])
-        return np.concatenate([p[:, 0], p[:, 1], q[:, 0], v[:, 0], v[:, 1]], axis=1)
+        xp = namespace(root)
+        target = xp.concatenate([self.target[ids], zeros((len(root), 1), like=root)], axis=1)
+        positions = xp.stack([target, self.sim.live("xpos")[ids, b]], axis=1)
+        p, v, q = heading_frame(root, yaw, positions, xp.stack([lin[:, b], ang[:, b]], axis=1),
+                                self.sim.live("xquat")[ids, b][:, None])
+        return xp.concatenate([p[:, 0], p[:, 1], q[:, 0], v[:, 0], v[:, 1]], axis=1)
 
     def _delivery_target(self) -> np.ndarray:
         return self.target
