@@ -16,7 +16,9 @@ class Settings:
     (413 beyond). idempotency_ttl_s: how long an Idempotency-Key is remembered (Stripe keeps keys
     24 hours too); a later submission with the key makes a new job. max_streams /
     max_streams_per_client: event streams open at once, in total and per client address (429
-    beyond)."""
+    beyond). backend / device: the physics backend every job trains on and where its
+    learner runs (``imitation.envs.physics``: native or warp; cpu or cuda), the machine's choice,
+    not a job's."""
 
     data_dir: Path
     workers: int = 1
@@ -27,6 +29,8 @@ class Settings:
     idempotency_ttl_s: float = 24 * 3600.0
     max_streams: int = 1024
     max_streams_per_client: int = 256
+    backend: str = "native"
+    device: str = "cpu"
 
     @classmethod
     def from_env(cls, data_dir: Path, **kwargs) -> Settings:

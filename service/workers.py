@@ -82,7 +82,7 @@ class WorkerPool:
         threads = max(1, (os.cpu_count() or 1) // max(1, self.settings.workers))
         p = self._ctx.Process(target=worker_main, name=f"primo-worker-{index}", daemon=True,
                               args=(str(self.settings.db_path), str(self.settings.jobs_dir), os.getpid(),
-                                    self._stop, threads))
+                                    self._stop, threads, self.settings.backend, self.settings.device))
         p.start()
         return p
 
@@ -127,8 +127,10 @@ def backoff_s(retry: int) -> float:
     return min(RETRY_FIRST_S * 2 ** (retry - 1), RETRY_MAX_S)
 
 
-def worker_main(db_path: str, jobs_dir: str, parent_pid: int, stop, threads: int) -> None:
-    """A worker process: claim, train, repeat until ``stop`` is set or the parent dies. A store
+def worker_main(db_path: str, jobs_dir: str, parent_pid: int, stop, threads: int, backend: str = "native",
+                device: str = "cpu") -> None:
+    """A worker process: claim, train (on ``backend``'s physics, the learner on ``device``), repeat
+    until ``stop`` is set or the parent dies. A store
     that cannot be read or written (a full or read-only disk, a vanished data dir) never ends the
     worker: it backs off and tries again."""
     # Ctrl-C in a terminal reaches the whole process group; the server decides how workers stop.
@@ -154,7 +156,7 @@ def worker_main(db_path: str, jobs_dir: str, parent_pid: int, stop, threads: int
             stop.wait(POLL_S)
             continue
         try:
-            run_job(store, trainer, job, owner, Path(jobs_dir), stop)
+            run_job(store, trainer, job, owner, Path(jobs_dir), stop, backend=backend, device=device)
         except Exception:  # a bug in recording the outcome: the lease expires and the job resumes
             log.exception("worker %s: job %s ended abnormally", owner, job["id"])
 
@@ -180,7 +182,8 @@ def _record(stop, what: str, write, *args, **kwargs):
                 return None
 
 
-def run_job(store: JobStore, trainer, job, owner: str, jobs_dir: Path, stop) -> None:
+def run_job(store: JobStore, trainer, job, owner: str, jobs_dir: Path, stop, backend: str = "native",
+            device: str = "cpu") -> None:
     """Train one claimed job to its end (or its stop) and record the outcome. A transient write
     error (``is_transient``: EACCES, ENOSPC, EROFS, ... or SQLite's operational errors) resumes
     the training from its last checkpoint, after WRITE_RETRIES attempts at most with backoff (a
@@ -245,7 +248,8 @@ def run_job(store: JobStore, trainer, job, owner: str, jobs_dir: Path, stop) -> 
                     request["task"], primitive_set["path"], out, mode=request["mode"], budget=request["budget"],
                     seed=request["seed"], preset=request["preset"], overrides=request["overrides"] or None,
                     start=request.get("start", "default"),  # jobs queued before start existed
-                    resume=RunFolder(out).checkpoint.exists(), progress=False, on_iteration=on_iteration)
+                    resume=RunFolder(out).checkpoint.exists(), progress=False, on_iteration=on_iteration,
+                    backend=backend, device=device)
             break
         except trainer.FieldError as e:
             error = ("invalid_request", f"{e.field}: {e.message}")

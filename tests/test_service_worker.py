@@ -101,3 +101,24 @@ def test_a_stop_during_the_backoff_hands_the_job_back(claimed, monkeypatch):
     workers.run_job(store, trainer, job, "w", jobs_dir, stop)
     assert store.get_job(job["id"])["status"] == "queued"
     assert [kind for kind, _ in events(store, job["id"])][-2:] == ["retrying", "requeued"]
+
+
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="this machine has CUDA: the job would train there")
+def test_a_worker_on_cuda_without_a_gpu_fails_its_job_saying_so(claimed):
+    """The service's machine chooses the device (``primo serve --device``), and a worker told
+    cuda where torch sees none fails its job with that reason, not a traceback or a hang."""
+    store, job, jobs_dir = claimed
+    workers.run_job(store, trainer, job, "w", jobs_dir, threading.Event(), device="cuda")
+    row = store.get_job(job["id"])
+    assert row["status"] == "failed" and row["error_code"] == "training_failed", dict(row)
+    assert "CUDA" in row["error_message"]
+
+
+def test_primo_serve_refuses_an_unknown_backend_or_device_before_it_starts(tmp_path):
+    import subprocess
+    import sys
+    for flags in (["--backend", "physx"], ["--device", "tpu"]):
+        r = subprocess.run([sys.executable, "-m", "primo", "serve", "--data-dir", str(tmp_path / "data"), *flags],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 1 and "Traceback" not in r.stderr and flags[1] in r.stderr, r.stderr
+        assert not (tmp_path / "data").exists()

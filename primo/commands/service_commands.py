@@ -37,6 +37,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="event streams open at once, in total (default 1024; 429 beyond)")
     p.add_argument("--max-streams-per-client", type=int, default=256,
                    help="event streams open at once per client address (default 256; 429 beyond)")
+    p.add_argument("--backend", default="native",
+                   help="physics backend of every job: native (default; MuJoCo's batch on the CPU) or warp (MuJoCo "
+                        "Warp, on --device)")
+    p.add_argument("--device", default="cpu",
+                   help="where the workers' learners (and the warp backend's physics) run: cpu (default) or cuda")
     p.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"),
                    help="server log level (default info)")
     p.set_defaults(run=run_serve)
@@ -139,8 +144,16 @@ def run_serve(args) -> int:
         raise ValueError(f"--port must be 1 to 65535, got {args.port}")
     if min(args.workers, args.max_queued, args.max_streams, args.max_streams_per_client) < 1:
         raise ValueError("--workers, --max-queued, --max-streams and --max-streams-per-client must be at least 1")
+    from imitation.envs.physics import BACKENDS, DEVICES  # names only: no physics, no torch
+    if args.backend not in BACKENDS or args.device not in DEVICES:
+        raise ValueError(f"--backend is one of {', '.join(BACKENDS)} and --device one of {', '.join(DEVICES)}; got "
+                         f"{args.backend!r} and {args.device!r}")
+    if args.backend == "native" and args.device != "cpu":
+        print(f"primo serve: the native backend's physics stays on the CPU; the learners run on {args.device}",
+              file=sys.stderr)
     settings = Settings.from_env(args.data_dir, workers=args.workers, max_queued=args.max_queued,
-                                 max_streams=args.max_streams, max_streams_per_client=args.max_streams_per_client)
+                                 max_streams=args.max_streams, max_streams_per_client=args.max_streams_per_client,
+                                 backend=args.backend, device=args.device)
     try:
         lock = DataDirLock(settings.data_dir).acquire()
     except DataDirBusy as e:
@@ -150,7 +163,7 @@ def run_serve(args) -> int:
         print(f"primo serve: warning: listening on {args.host} without an API key (set PRIMO_API_KEY)",
               file=sys.stderr)
     print(f"primo service on http://{args.host}:{args.port} (API docs at /docs), data in {settings.data_dir}, "
-          f"{settings.workers} worker(s)", file=sys.stderr)
+          f"{settings.workers} worker(s) on {settings.backend} physics, learners on {settings.device}", file=sys.stderr)
     # Imported once the data dir is ours: a refused second server answers at once.
     import uvicorn
 
