@@ -655,6 +655,7 @@ def plot_curves(cells: list[Cell], path: str | Path) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
+    from matplotlib.ticker import EngFormatter
     rows = list(dict.fromkeys(c.first.row for c in cells))
     width = min(len(rows), 4)
     height = math.ceil(len(rows) / width)
@@ -667,6 +668,7 @@ def plot_curves(cells: list[Cell], path: str | Path) -> Path:
                 ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.25, linewidth=0)
         ax.set_title(f"{row[0]}: {row[1]}")
         ax.set_xlabel("environment steps"), ax.set_ylabel("reward per step")
+        ax.xaxis.set_major_formatter(EngFormatter(sep=""))  # 200k, 1M
         ax.set_ylim(0, 1), ax.legend(fontsize=7)
     for ax in list(axes.flat)[len(rows):]:
         ax.set_visible(False)
