@@ -55,7 +55,8 @@ def load_primitive_set(path: str | Path) -> tuple[Actor, dict]:
     task: its primitives composed by the gating network they were pre-trained with. Returns the
     actor and the set's manifest."""
     from .primitive_set import composed_policy, load_pretrain_gating, model_of, read_manifest
-    if model_of(read_manifest(path))[0] == "hierarchical" and read_manifest(path)["k"] > 1:
+    manifest = read_manifest(path)
+    if model_of(manifest)[0] == "hierarchical" and manifest["k"] > 1:
         raise ValueError(f"{path}: a hierarchical set's primitives were each pre-trained on their own clips, with "
                          "no gating: evaluate one with `primo eval --run RUN/primitive_I --clips ITS_CLIPS`")
     gating = load_pretrain_gating(path)

@@ -79,15 +79,15 @@ def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path
     env = tasks.make(task, character, cfg.num_envs, cfg.seed, clips=clips, config=env_config, backend=backend,
                      device=physics_device(backend, device))
     torch.manual_seed(cfg.seed)
-    start = None
-    if init is not None:
+    # A resumed run's weights come from its checkpoint, and so does where it started from.
+    resuming = resume and run_folder.checkpoint.is_file()
+    if init is not None and not resuming:
         policy, state_norm, goal_norm, start = initial_model(init, character, cfg, env)
     else:
         policy = policies.build(cfg.policy, env.state_size, env.goal_size, env.action_size, **cfg.policy_options)
         state_norm = RunningNorm(env.state_size, cfg.obs_clip)
         goal_norm = RunningNorm(env.goal_size, cfg.obs_clip)
-        if resume and run_folder.checkpoint.is_file():  # a resumed run keeps where it started from
-            start = read_checkpoint_meta(run_folder.checkpoint).get("initialised_from")
+        start = read_checkpoint_meta(run_folder.checkpoint).get("initialised_from") if resuming else None
     run = run_ppo(env, policy, cfg, run_folder.path, state_norm=state_norm, goal_norm=goal_norm,
                   meta={"character": character, "task": task, "clips": [str(c) for c in clips],
                         "initialised_from": start},
