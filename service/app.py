@@ -26,7 +26,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from primo import __version__
 
-from . import primitive_sets, sse
+from . import dashboard, primitive_sets, sse
 from .config import Settings
 from .errors import ApiError, ErrorBoundary, error_body
 from .guard import RequestGuard
@@ -353,5 +353,6 @@ def create_app(settings: Settings, lock: DataDirLock | None = None) -> FastAPI:
         return FileResponse(path, media_type=DOWNLOADS[name][1], filename=name)
 
     app.include_router(v1)
+    dashboard.mount(app)
     return app
 
