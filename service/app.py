@@ -2,8 +2,9 @@
 
 ``create_app(settings)`` builds an app over one data dir. At start it opens the store, registers
 the bundled primitive sets, expires the leases of jobs whose worker is gone (a killed server's)
-so that they resume at once, and starts the worker pool; at shutdown the workers checkpoint and
-hand their jobs back. A server holds its data dir's lock while it runs (service/lock.py).
+so that they resume at once, and starts the executor (service/executors/: the local worker pool,
+or Ray); at shutdown the local workers checkpoint and hand their jobs back (Ray's jobs run on).
+A server holds its data dir's lock while it runs (service/lock.py).
 Errors are ``ErrorResponse`` bodies: validation errors are 422 and name the field; what no route
 handles is errors.ErrorBoundary's (503 for storage, 500 for bugs, with the request id).
 """
@@ -29,13 +30,14 @@ from primo import __version__
 from . import dashboard, primitive_sets, sse
 from .config import Settings
 from .errors import ApiError, ErrorBoundary, error_body
+from .executors import create_executor, resources_of
+from .executors.local import process_alive
 from .guard import RequestGuard
 from .lock import DataDirLock
 from .models import (OVERRIDABLE, ErrorResponse, EventList, Health, Job, JobCreate, JobList, JobStatus, LearningCurve,
                      PrimitiveSet, PrimitiveSetList, TaskInfo, TaskList)
 from .store import AlreadyFinished, IdempotencyConflict, JobActive, JobStore, NotFound, QueueFull, SetInUse
 from .views import DOWNLOADS, download_path, event_view, job_view, primitive_set_summary, primitive_set_view
-from .workers import WorkerPool, process_alive
 
 # Seconds a client told 429 waits before it tries again when no running job has an ETA yet;
 # otherwise the soonest ETA, within these bounds.
@@ -84,7 +86,7 @@ def create_app(settings: Settings, lock: DataDirLock | None = None) -> FastAPI:
     at start, DataDirBusy when another server has it), or runs under ``lock``, taken by the caller."""
     from imitation.learning import transfer_request as trainer
     store = JobStore(settings.db_path)
-    pool = WorkerPool(settings, store) if settings.workers > 0 else None
+    executor = create_executor(settings, store)
     hub = sse.EventHub(settings.db_path)
     slots = sse.StreamSlots(settings.max_streams, settings.max_streams_per_client)
 
@@ -99,13 +101,13 @@ def create_app(settings: Settings, lock: DataDirLock | None = None) -> FastAPI:
             store.init()
             primitive_sets.register_bundled(store)
             store.expire_leases(process_alive)
-            if pool is not None:
-                pool.start()
+            if executor is not None:
+                executor.start()
             yield
         finally:
             await hub.aclose()
-            if pool is not None:
-                pool.stop()
+            if executor is not None:
+                executor.stop()
             if lock is None:
                 held.release()
 
@@ -148,7 +150,7 @@ def create_app(settings: Settings, lock: DataDirLock | None = None) -> FastAPI:
     @app.get("/healthz", response_model=Health, tags=["service"])
     def health() -> Health:
         """Liveness: answers without the API key."""
-        return Health(status="ok", version=__version__, workers=pool.alive() if pool else 0)
+        return Health(status="ok", version=__version__, workers=executor.alive() if executor else 0)
 
     v1 = APIRouter(prefix="/v1", responses={401: {"model": ErrorResponse}})
 
@@ -218,8 +220,10 @@ def create_app(settings: Settings, lock: DataDirLock | None = None) -> FastAPI:
             known = ", ".join(r["id"] for r in store.list_primitive_sets()) or "none"
             raise ApiError(422, "validation_error", f"primitive_set: unknown primitive set "
                            f"{request.primitive_set!r}; registered: {known}", "primitive_set")
-        payload = {**request.model_dump(exclude={"overrides"}), "preset": request.preset or trainer.DEFAULT_PRESET,
-                   "overrides": request.overrides.model_dump(exclude_unset=True)}
+        payload = {**request.model_dump(exclude={"overrides", "resources"}),
+                   "preset": request.preset or trainer.DEFAULT_PRESET,
+                   "overrides": request.overrides.model_dump(exclude_unset=True),
+                   "resources": resources_of(request, settings)}
         try:
             trainer.validate_request(request.task, ps["path"], request.mode, request.budget, payload["preset"],
                                      payload["overrides"], request.seed, request.start)

@@ -108,11 +108,16 @@ class Client:
 
     def submit(self, task: str, primitive_set: str, budget: int, *, mode: str = "gating", seed: int = 0,
                preset: str | None = None, overrides: dict | None = None, metadata: dict | None = None,
-               idempotency_key: str | None = None) -> dict:
+               idempotency_key: str | None = None, resources: dict | None = None, start: str | None = None) -> dict:
         """Queue a job; with ``idempotency_key``, a retry of the same submission returns the
-        same job instead of a second one."""
+        same job instead of a second one. ``resources``: {"cpus": N, "gpus": M}, what the job
+        asks of the node that runs it (the server's defaults for what is left out)."""
         body: dict[str, Any] = {"task": task, "primitive_set": primitive_set, "mode": mode, "budget": budget,
                                 "seed": seed, "overrides": overrides or {}, "metadata": metadata or {}}
+        if resources is not None:
+            body["resources"] = resources
+        if start is not None:
+            body["start"] = start
         if preset is not None:
             body["preset"] = preset
         headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}

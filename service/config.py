@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 API_KEY_ENV = "PRIMO_API_KEY"
+EXECUTOR_ENV, RAY_ADDRESS_ENV = "PRIMO_EXECUTOR", "PRIMO_RAY_ADDRESS"
 
 
 @dataclass(frozen=True)
@@ -18,7 +19,9 @@ class Settings:
     max_streams_per_client: event streams open at once, in total and per client address (429
     beyond). backend / device: the physics backend every job trains on and where its
     learner runs (``imitation.envs.physics``: native or warp; cpu or cuda), the machine's choice,
-    not a job's."""
+    not a job's. executor: where jobs run, "local" (``workers`` processes beside the API) or
+    "ray" (each job a Ray actor on the cluster at ``ray_address``; None: Ray's own default,
+    $RAY_ADDRESS or a cluster started on this machine)."""
 
     data_dir: Path
     workers: int = 1
@@ -31,10 +34,15 @@ class Settings:
     max_streams_per_client: int = 256
     backend: str = "native"
     device: str = "cpu"
+    executor: str = "local"
+    ray_address: str | None = None
 
     @classmethod
     def from_env(cls, data_dir: Path, **kwargs) -> Settings:
-        """Settings with the API key taken from ``PRIMO_API_KEY`` (unset or empty: no key)."""
+        """Settings with the API key taken from ``PRIMO_API_KEY`` (unset or empty: no key), and
+        the executor and Ray address from ``PRIMO_EXECUTOR`` and ``PRIMO_RAY_ADDRESS`` unless given."""
+        kwargs.setdefault("executor", os.environ.get(EXECUTOR_ENV) or "local")
+        kwargs.setdefault("ray_address", os.environ.get(RAY_ADDRESS_ENV) or None)
         return cls(data_dir=Path(data_dir), api_key=os.environ.get(API_KEY_ENV) or None, **kwargs)
 
     @property

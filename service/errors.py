@@ -63,6 +63,16 @@ def describe(e: BaseException) -> str:
     return f"{type(e).__name__}: {e}"
 
 
+def job_failure(e: Exception, field_error: type) -> tuple[str, str]:
+    """(code, message) of a job that failed with ``e`` (not a transient storage error: those are
+    retried). ``field_error``: the trainer's FieldError, a bad request naming its field."""
+    if isinstance(e, field_error):
+        return "invalid_request", f"{e.field}: {e.message}"
+    if isinstance(e, (ValueError, FloatingPointError, OSError)):
+        return "training_failed", describe(e) if isinstance(e, OSError) else str(e)
+    return "internal_error", f"{type(e).__name__}: {e}"  # a bug, not the request
+
+
 def unexpected_error(e: BaseException, rid: str) -> tuple[int, bytes, list[tuple[bytes, bytes]]]:
     """(status, body, extra headers) of the answer to an exception no route handled."""
     if is_transient(e):

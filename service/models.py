@@ -20,6 +20,7 @@ Start = Literal["default", "reference"]
 # Integers a JSON client reads exactly (JavaScript's doubles hold integers up to 2**53 - 1).
 JSON_SAFE_INT = 2 ** 53 - 1
 METADATA_TEXT = 1000
+DEFAULT_CPUS = 1.0
 
 
 def _metadata_value(value):
@@ -115,13 +116,37 @@ class ErrorResponse(BaseModel):
     error: ErrorDetail
 
 
+class Resources(BaseModel):
+    """What one job asks of the machine that runs it. The Ray executor reserves exactly this
+    (Ray's num_cpus, num_gpus; fractions share a node's CPU or GPU), and a job with gpus above 0
+    lands on a GPU node with its learner on cuda. The local worker pool runs one job per worker
+    process and refuses gpus above 0 unless its learners are on cuda."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    cpus: JsonFloat | None = Field(None, gt=0, le=1024, allow_inf_nan=False,
+                                   description=f"CPU cores (default {DEFAULT_CPUS:g}: every transfer task trains "
+                                               "in one process)")
+    gpus: JsonFloat | None = Field(None, ge=0, le=64, allow_inf_nan=False,
+                                   description="GPUs (default 1 on a server whose learners run on cuda, else 0)")
+
+
+def default_resources(task: str, device: str) -> dict:
+    """The resources of a job of ``task`` that asks for none, on a server whose learners run on
+    ``device``: the same for every transfer task today (each trains in one process, its learner
+    on the server's device)."""
+    del task  # one default for every task; the task is the key should one need more
+    return {"cpus": DEFAULT_CPUS, "gpus": 1.0 if device == "cuda" else 0.0}
+
+
 class JobCreate(BaseModel):
     """A transfer-task training job: learn a gating network (and optionally fine-tune the
     primitives) over a frozen primitive set."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
         "task": "heading", "primitive_set": "humanoid", "mode": "gating", "budget": 200000, "seed": 0,
-        "preset": "fast_transfer", "overrides": {"num_envs": 8}, "metadata": {"experiment": "first"}}]})
+        "preset": "fast_transfer", "overrides": {"num_envs": 8}, "resources": {"cpus": 1},
+        "metadata": {"experiment": "first"}}]})
 
     task: str = Field(description="transfer task name (GET /v1/tasks lists them)", min_length=1, max_length=100)
     primitive_set: str = Field(description="id of a registered primitive set (GET /v1/primitive-sets)",
@@ -136,6 +161,8 @@ class JobCreate(BaseModel):
     start: Start = Field("default", description="where training episodes start: as the task defines, or in "
                                                 "reference states of the set's pre-training corpus (heading, "
                                                 "carry, dribble; the corpus must be on the server)")
+    resources: Resources = Field(default_factory=Resources,
+                                 description="what the job asks of the node that runs it (defaults per task)")
     metadata: dict[Annotated[str, Field(max_length=100)], MetadataValue] = Field(
         default_factory=dict, max_length=64, description="caller's labels (at most 64), stored and returned exactly "
                                                          "as given")
@@ -160,6 +187,9 @@ class Job(BaseModel):
     preset: str
     overrides: dict[str, Any]
     start: Start = "default"
+    resources: dict[str, float] = Field(default_factory=lambda: default_resources("", "cpu"),
+                                        description="cpus and gpus, as asked or the defaults (jobs queued before "
+                                                    "resources existed: the CPU defaults)")
     metadata: dict[str, Any] = Field(description="as submitted (checked then: JSON scalars that come back exactly)")
     attempt: int = Field(description="1 for the first run; each resume after a lost worker or a restart adds 1")
     samples: int = Field(description="environment steps done")

@@ -265,18 +265,23 @@ class JobStore:
 
     # --- the workers' side ---------------------------------------------------------------
 
-    def claim(self, owner: str, pid: int, lease_s: float, max_lost: int) -> sqlite3.Row | None:
+    def claim(self, owner: str, pid: int, lease_s: float, max_lost: int,
+              fits: Callable[[sqlite3.Row], bool] | None = None) -> sqlite3.Row | None:
         """Atomically take the next job to run: first one whose worker was lost (its lease
         expired; it resumes as a new attempt), else the oldest queued one. Returns the job row,
         now running (or cancelling) under ``owner``'s lease, or None when there is none. A lost
         job that was being cancelled is cancelled instead; one lost more than ``max_lost`` times
-        fails."""
+        fails. ``fits(row)``: only jobs it accepts are taken (the Ray executor's free resources),
+        in the same order; the others wait."""
         while True:
             with self.transaction() as conn:
                 now = time.time()
-                row = conn.execute(
-                    "SELECT * FROM jobs WHERE status = 'queued' OR (status IN ('running', 'cancelling') "
-                    "AND lease_expires < ?) ORDER BY status = 'queued', seq LIMIT 1", (now,)).fetchone()
+                query = ("SELECT * FROM jobs WHERE status = 'queued' OR (status IN ('running', 'cancelling') "
+                         "AND lease_expires < ?) ORDER BY status = 'queued', seq")
+                if fits is None:
+                    row = conn.execute(query + " LIMIT 1", (now,)).fetchone()
+                else:
+                    row = next((r for r in conn.execute(query, (now,)) if fits(r)), None)
                 if row is None:
                     return None
                 job_id, resumed = row["id"], row["status"] != "queued"
@@ -374,6 +379,29 @@ class JobStore:
                 return False
             self._add_event(conn, job_id, "requeued", {"reason": reason, "samples": self._samples(conn, job_id)}, now)
             return True
+
+    def adopt(self, job_id: str, attempt: int, owner: str, pid: int, lease_s: float) -> bool:
+        """Take over attempt ``attempt`` of a running job, still running elsewhere (a Ray actor
+        that outlived the server that started it), under ``owner``'s lease; False when the job is
+        not running that attempt."""
+        with self.connect() as conn:
+            cur = conn.execute("UPDATE jobs SET lease_owner = ?, lease_pid = ?, lease_expires = ? WHERE id = ? "
+                               "AND attempt = ? AND status IN ('running', 'cancelling')",
+                               (owner, pid, time.time() + lease_s, job_id, attempt))
+            return cur.rowcount == 1
+
+    def release(self, job_id: str) -> bool:
+        """Expire a running job's lease now (its attempt was lost: a Ray node died, its actor is
+        gone), so that the next claim resumes it as a new attempt from its last checkpoint."""
+        with self.connect() as conn:
+            cur = conn.execute("UPDATE jobs SET lease_expires = -1 WHERE id = ? AND status IN ('running', "
+                               "'cancelling')", (job_id,))
+            return cur.rowcount == 1
+
+    def active(self) -> list[sqlite3.Row]:
+        """The running and cancelling jobs, in submission order."""
+        with self.connect() as conn:
+            return conn.execute("SELECT * FROM jobs WHERE status IN ('running', 'cancelling') ORDER BY seq").fetchall()
 
     def expire_leases(self, is_alive: Callable[[int], bool]) -> int:
         """Expire the leases of running jobs whose worker process is gone (a server killed, a

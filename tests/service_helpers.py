@@ -36,8 +36,9 @@ def free_port() -> int:
 class Server:
     """`primo serve` on a loopback port (a free one unless given) over ``data_dir``, as a subprocess."""
 
-    def __init__(self, data_dir: Path, workers: int = 1, env: dict | None = None, port: int | None = None):
-        self.data_dir, self.workers, self.port = data_dir, workers, port or free_port()
+    def __init__(self, data_dir: Path, workers: int = 1, env: dict | None = None, port: int | None = None,
+                 args: tuple[str, ...] = ()):
+        self.data_dir, self.workers, self.port, self.args = data_dir, workers, port or free_port(), tuple(args)
         self.url = f"http://127.0.0.1:{self.port}"
         self.env = {**os.environ, **(env or {})}
         self.proc: subprocess.Popen | None = None
@@ -48,7 +49,7 @@ class Server:
         with open(self.log, "ab") as log:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "primo", "serve", "--port", str(self.port), "--data-dir", str(self.data_dir),
-                 "--workers", str(self.workers), "--log-level", "warning"],
+                 "--workers", str(self.workers), "--log-level", "warning", *self.args],
                 cwd=REPO, env=self.env, stdout=log, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

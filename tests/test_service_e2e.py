@@ -32,7 +32,7 @@ def worker_pids(data_dir) -> set[int]:
 
 
 def alive(pid: int) -> bool:
-    from service.workers import process_alive
+    from service.executors.local import process_alive
     return process_alive(pid)
 
 

@@ -12,7 +12,8 @@ import threading
 import pytest
 
 from imitation.learning import transfer as trainer
-from service import primitive_sets, workers
+from service import primitive_sets
+from service.executors import local as workers
 from service.store import JobStore
 
 

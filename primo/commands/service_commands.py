@@ -42,6 +42,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "Warp, on --device)")
     p.add_argument("--device", default="cpu",
                    help="where the workers' learners (and the warp backend's physics) run: cpu (default) or cuda")
+    p.add_argument("--executor", default=os.environ.get("PRIMO_EXECUTOR", "local"), choices=("local", "ray"),
+                   help="where jobs run: local (default; --workers processes here) or ray (each job a Ray actor on "
+                        "the cluster at --ray-address, with the CPUs and GPUs it asks for; pip install \"primo[ray]\"); "
+                        "default $PRIMO_EXECUTOR")
+    p.add_argument("--ray-address", default=os.environ.get("PRIMO_RAY_ADDRESS"), metavar="ADDR",
+                   help="the Ray cluster, HOST:PORT of its head (default $PRIMO_RAY_ADDRESS, else Ray's auto: "
+                        "$RAY_ADDRESS or the cluster `ray start --head` started on this machine)")
     p.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"),
                    help="server log level (default info)")
     p.set_defaults(run=run_serve)
@@ -153,17 +160,36 @@ def run_serve(args) -> int:
               file=sys.stderr)
     settings = Settings.from_env(args.data_dir, workers=args.workers, max_queued=args.max_queued,
                                  max_streams=args.max_streams, max_streams_per_client=args.max_streams_per_client,
-                                 backend=args.backend, device=args.device)
+                                 backend=args.backend, device=args.device, executor=args.executor,
+                                 ray_address=args.ray_address)
+    if settings.executor not in ("local", "ray"):
+        raise ValueError(f"--executor (or $PRIMO_EXECUTOR) is local or ray, got {settings.executor!r}")
+    if settings.executor == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            from service.executors import RAY_MISSING
+            print(f"primo serve: {RAY_MISSING}", file=sys.stderr)
+            return 1
     try:
         lock = DataDirLock(settings.data_dir).acquire()
     except DataDirBusy as e:
         print(f"primo serve: {e}", file=sys.stderr)
         return 1
+    if settings.executor == "ray":
+        from service.executors.ray_executor import connect
+        try:
+            connect(settings)  # here, so that a cluster not there is one line and exit 1
+        except ValueError:
+            lock.release()
+            raise
     if args.host not in ("127.0.0.1", "localhost", "::1") and not settings.api_key:
         print(f"primo serve: warning: listening on {args.host} without an API key (set PRIMO_API_KEY)",
               file=sys.stderr)
-    print(f"primo service on http://{args.host}:{args.port} (API docs at /docs), data in {settings.data_dir}, "
-          f"{settings.workers} worker(s) on {settings.backend} physics, learners on {settings.device}", file=sys.stderr)
+    print(f"primo service on http://{args.host}:{args.port} (API docs at /docs), data in {settings.data_dir}, " +
+          (f"jobs on the Ray cluster at {settings.ray_address or 'auto'}" if settings.executor == "ray" else
+             f"{settings.workers} worker(s)") + f" on {settings.backend} physics, learners on {settings.device}",
+          file=sys.stderr)
     # Imported once the data dir is ours: a refused second server answers at once.
     import uvicorn
 

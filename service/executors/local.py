@@ -1,4 +1,4 @@
-"""The worker pool: ``workers`` training processes beside the API process, which never trains.
+"""The local executor, a worker pool: ``workers`` training processes beside the API process, which never trains.
 
 Each worker claims one job at a time from the store (an atomic UPDATE under a lease), runs the
 trainer on it, records every iteration's figures and a progress event at most once per second,
@@ -26,9 +26,9 @@ from pathlib import Path
 
 from imitation.learning.run_folder import RunFolder
 
-from .config import Settings
-from .errors import describe, is_transient
-from .store import JobStore
+from ..config import Settings
+from ..errors import describe, is_transient, job_failure
+from ..store import JobStore
 
 LEASE_S = 10.0
 HEARTBEAT_S = 2.0
@@ -251,16 +251,11 @@ def run_job(store: JobStore, trainer, job, owner: str, jobs_dir: Path, stop, bac
                     resume=RunFolder(out).checkpoint.exists(), progress=False, on_iteration=on_iteration,
                     backend=backend, device=device)
             break
-        except trainer.FieldError as e:
-            error = ("invalid_request", f"{e.field}: {e.message}")
-            break
         except Exception as e:
-            if not is_transient(e):
-                if isinstance(e, (ValueError, FloatingPointError, OSError)):
-                    error = ("training_failed", describe(e) if isinstance(e, OSError) else str(e))
-                else:  # a bug, not the request: keep the worker alive for the next job
+            if isinstance(e, trainer.FieldError) or not is_transient(e):
+                error = job_failure(e, trainer.FieldError)
+                if error[0] == "internal_error":  # a bug: keep the worker alive for the next job
                     traceback.print_exc()
-                    error = ("internal_error", f"{type(e).__name__}: {e}")
                 break
             retry += 1
             if retry > WRITE_RETRIES:
