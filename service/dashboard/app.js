@@ -22,7 +22,7 @@ const $ = (selector) => document.querySelector(selector);
 function el(tag, attrs = {}, ...children) {
   const node = document.createElement(tag);
   setAttrs(node, attrs);
-  node.append(...children.flat().filter((c) => c !== null && c !== undefined && c !== false).map(
+  node.append(...children.flat(Infinity).filter((c) => c !== null && c !== undefined && c !== false).map(
     (c) => (c instanceof Node ? c : document.createTextNode(String(c)))));
   return node;
 }
@@ -98,7 +98,7 @@ async function api(path, {method = "GET", body, headers = {}, raw = false, signa
   if (state.key) h.Authorization = `Bearer ${state.key}`;
   if (body !== undefined && !(body instanceof Blob)) {
     h["Content-Type"] = "application/json";
-    body = JSON.stringify(body);
+    body = toJson(body);
   }
   let r;
   try {
@@ -113,7 +113,27 @@ async function api(path, {method = "GET", body, headers = {}, raw = false, signa
   }
   if (!r.ok) throw new ApiError(r.status, await r.json().catch(() => null));
   if (raw) return r;
-  return r.status === 204 ? null : r.json();
+  return r.status === 204 ? null : fromJson(await r.text());
+}
+
+// Integers beyond 2**53 (a seed may be up to 2**63 - 1) are not JavaScript numbers: they travel
+// as their digits both ways, so the page neither sends nor shows a rounded one.
+class Digits {
+  constructor(text) {
+    this.text = text;
+  }
+}
+
+function toJson(value) {
+  return JSON.stringify(value, (k, v) => (v instanceof Digits ? `\u0000${v.text}\u0000` : v))
+    .replace(/"\\u0000(-?[0-9]+)\\u0000"/g, "$1");
+}
+
+function fromJson(text) {
+  // The reviver's source text (Chromium 114+, Firefox 135+): unsafe integers kept as digits.
+  return JSON.parse(text, (k, v, context) =>
+    typeof v === "number" && context && /^-?[0-9]+$/.test(context.source) && !Number.isSafeInteger(v)
+      ? context.source : v);
 }
 
 const enc = encodeURIComponent;
@@ -647,9 +667,13 @@ async function setsView(main) {
 // what is wrong with it beside the field.
 function parseCount(text) {
   const t = text.trim();
-  const m = /^([0-9]+(?:\.[0-9]+)?(?:e[0-9]+)?)\s*([kKmMgG]?)$/.exec(t);
+  const m = /^(-?[0-9]+(?:\.[0-9]+)?(?:e[0-9]+)?)\s*([kKmMgG]?)$/.exec(t);
   if (!m) return t === "" ? undefined : t;
-  return Math.round(parseFloat(m[1]) * {"": 1, k: 1e3, m: 1e6, g: 1e9}[m[2].toLowerCase()]);
+  if (/^-?[0-9]+$/.test(t) && !Number.isSafeInteger(Number(t))) return new Digits(t);
+  const value = parseFloat(m[1]) * {"": 1, k: 1e3, m: 1e6, g: 1e9}[m[2].toLowerCase()];
+  // 1.1M is 1100000 (not 1100000.0000000002); 1.5 stays 1.5, which the API refuses as a fraction.
+  const whole = Math.round(value);
+  return Math.abs(value - whole) < 1e-9 * Math.max(1, Math.abs(value)) ? whole : value;
 }
 
 function parseValue(text) {
