@@ -121,6 +121,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="with --models or --k: the pre-training preset (default MODEL_CHARACTER, the paper's)")
     p.add_argument("--pretrain-override", type=key_value, action="append", default=[], metavar="KEY=VALUE",
                    help="with --models or --k: a PPO setting of the pre-training over its preset (repeatable)")
+    p.add_argument("--via", metavar="URL",
+                   help="train the grid's transfer runs as jobs of the primo service at URL (its workers or its Ray "
+                        "cluster run them side by side; API key $PRIMO_API_KEY), then download, evaluate and tabulate "
+                        "them here; a grid run again submits no run twice. Not with --models, --k or scratch:")
     p.add_argument("--no-progress", action="store_true", help="a grid's training without progress bars")
     p.add_argument("--episodes", type=int, default=32, help="episodes per evaluation (default 32, the README's)")
     p.add_argument("--eval-envs", type=int, default=16,
@@ -305,6 +309,10 @@ def run_compare(args) -> int:
                         ("--pretrain-preset", args.pretrain_preset), ("--pretrain-override", args.pretrain_override)):
         if value and not pretraining:
             raise ValueError(f"{flag}: for pre-training sets (--models, --k)")
+    if args.via and (args.runs or pretraining):
+        raise ValueError("--via: trains a grid's transfer runs (--tasks, --sets) on the service; " +
+                         ("RUN_DIRs are finished already" if args.runs else "the service does not pre-train: "
+                          "pre-train the sets without --via (or upload your own), then pass them as --sets"))
     if pretraining and not args.characters:
         raise ValueError(f"{'--models' if args.models else '--k'}: give --characters, the characters to pre-train "
                          "the sets for")
@@ -353,6 +361,14 @@ def train_grid(args) -> list[dict]:
                                start=args.start, preset=preset, overrides=overrides)
     except ValueError as e:
         raise ValueError(f"--tasks/--sets: {e}") from None
+    if args.via:
+        from service.client import Client
+        from service.grid_jobs import train_via
+        say = (lambda text: None) if args.json else (lambda text: print(text, file=sys.stderr, flush=True))
+        with Client(args.via) as client:
+            minutes = train_via(client, runs, say)
+        return [{"folder": folder, "request": dataclasses.asdict(request), "minutes": m}
+                for (request, folder), m in zip(runs, minutes)]
     done = []
     for i, (request, folder) in enumerate(runs, 1):
         if not args.json:
