@@ -7,7 +7,7 @@ watch it train live, screenshot the job page once it has succeeded.
 It starts ``primo serve`` (data in a temporary folder), drives Debian's Chromium
 (/usr/bin/chromium) with Playwright for Python (the dev extra), fills in the submit form (the
 bundled humanoid set, 16 environments x 32 steps per iteration), waits for the job to succeed
-and saves a full-page screenshot. The curve is whatever that run learned: a short run, drawn as
+and saves a screenshot of the page's top. The curve is whatever that run learned: a short run, drawn as
 the dashboard draws every run.
 """
 from __future__ import annotations
@@ -50,7 +50,7 @@ def main(argv=None) -> Path:
                     time.sleep(0.2)
             with sync_playwright() as pw:
                 browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-                page = browser.new_page(viewport={"width": 1240, "height": 900}, device_scale_factor=1)
+                page = browser.new_page(viewport={"width": 1240, "height": 800}, device_scale_factor=1)
                 page.goto(f"{url}/#/submit")
                 page.select_option("#task", args.task)
                 page.select_option("#primitive_set", "humanoid")
@@ -61,7 +61,7 @@ def main(argv=None) -> Path:
                 expect(page.locator(".job-head .status")).to_have_text("succeeded", timeout=1800_000)
                 page.wait_for_timeout(1000)  # the final curve's read
                 args.out.parent.mkdir(parents=True, exist_ok=True)
-                page.screenshot(path=args.out, full_page=True)
+                page.screenshot(path=args.out)  # the top: the job, its curves, its artifacts
                 browser.close()
         finally:
             server.terminate()
