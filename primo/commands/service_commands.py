@@ -19,7 +19,7 @@ SHOWN = ("status", "task", "primitive_set", "mode", "budget", "samples", "reward
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "serve", help="run the job service (HTTP API; OpenAPI docs at /docs)",
+        "serve", help="run the job service (HTTP API; OpenAPI docs at /docs, a dashboard at /)",
         description="Serve the job API: primitive sets (the bundled ones, and uploads) and transfer-task gating "
                     "training jobs run by a pool of worker processes. The SQLite job store and every job's files "
                     "live in --data-dir; a restarted server resumes the jobs it was running from their last "
@@ -186,7 +186,7 @@ def run_serve(args) -> int:
     if args.host not in ("127.0.0.1", "localhost", "::1") and not settings.api_key:
         print(f"primo serve: warning: listening on {args.host} without an API key (set PRIMO_API_KEY)",
               file=sys.stderr)
-    print(f"primo service on http://{args.host}:{args.port} (API docs at /docs), data in {settings.data_dir}, " +
+    print(f"primo service on http://{args.host}:{args.port} (dashboard at /, API docs at /docs), data in {settings.data_dir}, " +
           (f"jobs on the Ray cluster at {settings.ray_address or 'auto'}" if settings.executor == "ray" else
              f"{settings.workers} worker(s)") + f" on {settings.backend} physics, learners on {settings.device}",
           file=sys.stderr)
