@@ -179,7 +179,27 @@ def test_with_a_key_the_page_asks_for_it_and_shows_nothing_without_it(page, tmp_
         first = progress.text_content()
         expect(progress).not_to_have_text(first, timeout=TRAINING_S * 1000)
         expect(page.locator(f'#jobs tr[data-job="{job_id}"]')).to_have_attribute("data-status", "running")
-        page.click(f'#jobs a[href="#/jobs/{job_id}"]')
+
+        # Pages by the API's cursor: three jobs, two a page (the other two wait behind the first).
+        headers = {"X-API-Key": key}
+        queued = [httpx.post(f"{server.url}/v1/jobs", headers=headers, json={
+            "task": "heading", "primitive_set": "humanoid", "budget": 1000, "seed": i}).json()["id"] for i in (1, 2)]
+        shown = lambda: page.locator("#jobs tbody tr").evaluate_all("rows => rows.map(r => r.dataset.job)")
+        page.goto(f"{server.url}/#/jobs?limit=2")
+        expect(page.locator("#jobs tbody tr")).to_have_count(2)
+        assert shown() == [job_id, queued[0]]
+        page.click("#next-page")
+        expect(page.locator("#jobs tbody tr")).to_have_count(1)
+        assert shown() == [queued[1]] and page.locator("#next-page").count() == 0
+        page.click("#previous-page")
+        expect(page.locator(f'#jobs tr[data-job="{queued[0]}"]')).to_have_count(1)
+        page.select_option("#status-filter", "queued")
+        expect(page.locator("#jobs tbody tr")).to_have_count(2)
+        assert shown() == queued and page.locator("#next-page").count() == 0
+        for other in queued:
+            assert httpx.post(f"{server.url}/v1/jobs/{other}/cancel", headers=headers).json()["status"] == "cancelled"
+            assert httpx.delete(f"{server.url}/v1/jobs/{other}", headers=headers).status_code == 204
+        page.goto(f"{server.url}/#/jobs/{job_id}")
         posts = []
         page.on("request", lambda r: posts.append(r.url) if r.method == "POST" else None)
         page.once("dialog", lambda d: d.dismiss())
@@ -193,7 +213,6 @@ def test_with_a_key_the_page_asks_for_it_and_shows_nothing_without_it(page, tmp_
         page.once("dialog", lambda d: d.accept())
         page.click("#delete")
         expect(page.locator("#no-jobs")).to_have_text("No jobs yet.")
-        headers = {"X-API-Key": key}
         assert httpx.get(f"{server.url}/v1/jobs/{job_id}", headers=headers).status_code == 404
 
         archive = tmp_path / "humanoid.tar.gz"

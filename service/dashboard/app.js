@@ -311,7 +311,8 @@ async function jobsView(main, params) {
   const status = params.get("status") || "";
   const cursor = params.get("cursor") || "";
   const trail = (params.get("trail") || "").split(",").filter(Boolean);  // the cursors of the pages before
-  const query = new URLSearchParams({limit: PAGE_SIZE});
+  const limit = params.get("limit") || "";  // jobs per page (the API's 1 to 200); PAGE_SIZE when absent
+  const query = new URLSearchParams({limit: limit || PAGE_SIZE});
   if (status) query.set("status", status);
   if (cursor) query.set("cursor", cursor);
   const [page, known] = await Promise.all([api(`/v1/jobs?${query}`), sets()]);
@@ -319,12 +320,16 @@ async function jobsView(main, params) {
   const link = (c, t) => {
     const q = new URLSearchParams();
     if (status) q.set("status", status);
+    if (limit) q.set("limit", limit);
     if (c) q.set("cursor", c);
     if (t.length) q.set("trail", t.join(","));
     return `#/jobs?${q}`;
   };
   const filter = el("select", {id: "status-filter", onchange: (e) => {
-    location.hash = e.target.value ? `#/jobs?status=${e.target.value}` : "#/jobs";
+    const q = new URLSearchParams();
+    if (e.target.value) q.set("status", e.target.value);
+    if (limit) q.set("limit", limit);
+    location.hash = `#/jobs?${q}`;
   }}, el("option", {value: ""}, "every status"), STATUSES.map((s) => el("option", {value: s, selected: s === status}, s)));
   const body = el("tbody");
   const rows = new Map();
