@@ -4,6 +4,11 @@ Every quaternion here is (w, x, y, z), scalar first, as in MuJoCo. Functions bro
 leading dimensions: ``q: (..., 4)``, ``v: (..., 3)``. Rotations are active: ``rotate(q, v)``
 expresses in the parent frame a vector given in the child frame. scipy's ``Rotation`` is used
 only at the boundary (Euler angles), through ``scalar_first=True``.
+
+``multiply``, ``conjugate``, ``rotate`` and ``canonical`` also take torch tensors (the env math
+on the warp backend's device, ``imitation.envs.arrays``) and give tensors of the first
+argument's dtype on its device: they are arithmetic on components plus a new array made by
+``_empty``, so this module imports no torch.
 """
 from __future__ import annotations
 
@@ -15,9 +20,15 @@ from scipy.spatial.transform import Rotation
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
+def _empty(shape: tuple, like):
+    """An uninitialised float array of ``shape``: numpy float64 for numpy input, a tensor of
+    ``like``'s dtype and device for a torch tensor (its ``new_empty``)."""
+    return like.new_empty(shape) if hasattr(like, "new_empty") else np.empty(shape)
+
+
 def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a * b`` (apply ``b`` first, then ``a``). (..., 4) x (..., 4) -> (..., 4)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out = _empty(np.broadcast_shapes(a.shape, b.shape), a)
     out[..., 0], out[..., 1], out[..., 2], out[..., 3] = multiply_components(
         (a[..., 0], a[..., 1], a[..., 2], a[..., 3]), (b[..., 0], b[..., 1], b[..., 2], b[..., 3]))
     return out
@@ -25,12 +36,14 @@ def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def conjugate(q: np.ndarray) -> np.ndarray:
     """Inverse of a unit quaternion. (..., 4) -> (..., 4)."""
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
+    out = -q  # the vector part negated, w kept: exactly q * (1, -1, -1, -1)
+    out[..., 0] = q[..., 0]
+    return out
 
 
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors ``v`` (..., 3) by unit quaternions ``q`` (..., 4) -> (..., 3)."""
-    out = np.empty(np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,))
+    out = _empty(np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,), q)
     # Written out per component: np.cross costs several times more on small arrays.
     out[..., 0], out[..., 1], out[..., 2] = rotate_components(
         (q[..., 0], q[..., 1], q[..., 2], q[..., 3]), (v[..., 0], v[..., 1], v[..., 2]))

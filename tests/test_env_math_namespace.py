@@ -84,3 +84,22 @@ def test_body_velocities_agree(stepped):
     lin, ang = physics.spatial_to_body_velocity(*args, sim._root_of_body)
     lin_t, ang_t = physics.spatial_to_body_velocity(*(torch.from_numpy(a) for a in args), sim._root_of_body)
     assert close(lin_t, lin) and close(ang_t, ang) and np.abs(lin).max() > 0.01
+
+
+def test_quaternion_helpers_agree():
+    """motion.quaternion's multiply, conjugate, rotate and canonical (carry's weld, the features)
+    on tensors: torch outputs of the input's dtype, numpy's values."""
+    from motion import quaternion as quat
+
+    rng = np.random.default_rng(4)
+    a, b = quat.normalize(rng.standard_normal((5, 3, 4))), quat.normalize(rng.standard_normal((5, 3, 4)))
+    v = rng.standard_normal((5, 3, 3))
+    ta, tb, tv = torch.from_numpy(a), torch.from_numpy(b), torch.from_numpy(v)
+    assert close(quat.multiply(ta, tb), quat.multiply(a, b))
+    assert close(quat.conjugate(ta), quat.conjugate(a))
+    assert close(quat.rotate(ta, tv), quat.rotate(a, v))
+    assert close(quat.canonical(ta), quat.canonical(a))
+    assert close(quat.multiply(ta[:, :1], tb), quat.multiply(a[:, :1], b))  # broadcasting
+    np.testing.assert_array_equal(quat.conjugate(a), a * np.array([1.0, -1.0, -1.0, -1.0]))
+    assert quat.rotate(ta.float(), tv.float()).dtype == torch.float32
+    np.testing.assert_allclose(quat.rotate(quat.conjugate(a), quat.rotate(a, v)), v, atol=1e-12)

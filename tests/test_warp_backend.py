@@ -13,6 +13,11 @@ reward terms 0.15, mean |state| 0.08; direction (the Ant) qpos 0.09, reward 0.29
 float32 precision (asserted below), and started from the same rounded state a native PD replay
 stays within 2.2e-6 of the warp one for 1 s.
 
+On warp every task's env logic runs in torch on the physics' device; the same task with its
+logic in numpy on warp (its state copied to the host every step) steps the very same float32
+physics, so the two agree far closer (measured over 1 s, 4 envs: qpos identical, features and
+reward terms within 1e-14; asserted within 1e-9).
+
 Kernels compile once per model and process (about 20-60 s each on a cold cache, on 2 busy
 cores; seconds once Warp's cache holds them): the rollouts are cached per task for the module.
 """
@@ -20,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 from functools import lru_cache
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -41,6 +47,7 @@ CASES = {
     "carry": ("humanoid", 0.05, dict(qpos=0.6, terms=0.4, state=0.25, goal=0.4)),
     "dribble": ("humanoid", 0.05, dict(qpos=0.6, terms=0.4, state=0.25, goal=0.4)),
     "direction": ("ant", 0.3, dict(qpos=0.3, terms=0.8, state=0.2, goal=0.15)),
+    "holdout": ("ant", 0.3, dict(qpos=0.3, terms=0.8, state=0.2, goal=0.15)),
 }
 #: Terms that switch on and off with single contacts at the last substep (the Ant's contact cost,
 #: Ant-v3's squared clipped cfrc_ext): compared by their mean over the run.
@@ -48,9 +55,14 @@ SWITCHING = {"contact_cost"}
 
 
 def make(task: str, backend: str, num_envs: int = N, seed: int = 0, config=None):
+    """The task's env on ``backend``: "native", "warp" (its logic in torch on the device) or
+    "warp-numpy" (warp physics, the logic in numpy on the host as on the native backend)."""
     character = CASES[task][0]
-    return tasks.make(task, character, num_envs, seed, clips=CLIPS if task == "imitation" else None,
-                      config=config, backend=backend, device="cpu")
+    with mock.patch.object(tasks.get(task).env_class(), "torch_logic", backend != "warp-numpy"):
+        env = tasks.make(task, character, num_envs, seed, clips=CLIPS if task == "imitation" else None,
+                         config=config, backend=backend.split("-")[0], device="cpu")
+    assert env.torch_arrays == (backend == "warp")
+    return env
 
 
 def actions_for(env, task: str, rng: np.random.Generator, noise: float) -> np.ndarray:
@@ -86,6 +98,20 @@ def rollout(task: str, backend: str) -> dict[str, np.ndarray]:
         for k, v in step.items():
             rows.setdefault(k, []).append(host(v))
     return {k: np.stack(v) for k, v in rows.items()}
+
+
+@pytest.mark.parametrize("task", ["carry", "direction", "holdout"])
+def test_torch_logic_on_warp_equals_numpy_logic(task):
+    """1 s of the task on warp with its env logic in torch (on the device) and in numpy (on the
+    host), the same actions: the same physics, observations (the Ant's direction goal, carry's
+    tables and box), reward terms (carry's ``held``), terminations."""
+    torch_run, numpy_run = rollout(task, "warp"), rollout(task, "warp-numpy")
+    assert set(torch_run) == set(numpy_run)
+    np.testing.assert_array_equal(torch_run["qpos"], numpy_run["qpos"])
+    for k in ["state", "goal", "reward"] + [k for k in numpy_run if k.startswith("term.")]:
+        np.testing.assert_allclose(torch_run[k], numpy_run[k], rtol=0, atol=1e-9, err_msg=k)
+    for k in ("terminated", "truncated"):
+        np.testing.assert_array_equal(torch_run[k], numpy_run[k])
 
 
 @pytest.mark.parametrize("task", sorted(CASES))
@@ -172,27 +198,59 @@ def test_warp_snapshot_restore_continues_exactly():
         np.testing.assert_array_equal(other.step(a)[0], e)
 
 
-def test_carry_weld_holds_the_box_on_warp():
-    """Per-world eq_active and eq_data on MuJoCo Warp: the touched box is welded to the chest
-    of its own simulation only, and stays with it."""
+@lru_cache(maxsize=None)
+def weld_run(backend: str) -> dict[str, np.ndarray]:
+    """Carry with each box set at the chest, within the touch distance in env 0 and beyond it in
+    env 1, the tables out of the way; after STEPS_HELD steps env 0's target table is moved under
+    its box. (T, 2, ...) qpos, goal, reward, held, the weld's eq_data, on_target; the env at the end."""
     from motion import quaternion as quat
-    env = make("carry", "warp", num_envs=2, seed=0)
+    env = make("carry", backend, num_envs=2, seed=0)
     env.reset()
     env._mocap_pos[:, :, :2] = 50.0  # tables out of the way
-    qpos = np.array(env.sim.qpos)
-    chest = env.sim.xpos[:, env._holder] + [0.0, 0.0, 0.12]
-    b = env._box_qpos
+    qpos = host(env.sim.live("qpos"))
+    chest = host(env.sim.live("xpos"))[:, env._holder] + [0.0, 0.0, 0.12]
+    b, cfg = env._box_qpos, env.config
     qpos[:, b:b + 3] = chest
-    qpos[:, b] += 0.11 + env.config.box_half_size + np.array([-0.003, 0.05])
+    qpos[:, b] += 0.11 + cfg.box_half_size + np.array([-0.003, 0.05])
     qpos[:, b + 3:b + 7] = quat.IDENTITY
     assert len(env.sim.set_state(np.arange(2), qpos, np.zeros((2, env.model.nv))).ids) == 0
     zeros = np.zeros((2, env.action_size))
-    env.step(zeros)
-    np.testing.assert_array_equal(env.held(), [True, False])
-    for _ in range(12):
-        terminated = env.step(zeros)[3]
-        assert not terminated.any()
-    assert env.sim.xpos[0, env._box, 2] > 1.0 and env.sim.xpos[1, env._box, 2] < 0.5
+    rows: dict[str, list] = {}
+    for t in range(STEPS_HELD + 6):
+        if t == STEPS_HELD:  # the target table under env 0's box, its top 5 cm below the box
+            box = host(env.sim.live("xpos"))[0, env._box]
+            for axis, value in enumerate((box[0], box[1], box[2] - cfg.box_half_size - 0.05 - cfg.table_height)):
+                env._mocap_pos[0, env._target, axis] = float(value)
+        _, goal, reward, terminated, _, info = env.step(zeros)
+        assert not terminated.any() and not info["errors"]
+        step = {"qpos": env.sim.live("qpos"), "goal": goal, "reward": reward, "held": env.held(),
+                "term.held": info["held"], "weld": env._weld[:, env._weld_id], "on_target": env.on_target(),
+                "box": env.sim.live("xpos")[:, env._box]}
+        for k, v in step.items():
+            rows.setdefault(k, []).append(host(v))
+    return {k: np.stack(v) for k, v in rows.items()}
+
+
+STEPS_HELD = 8
+
+
+def test_carry_weld_holds_the_box_on_warp_and_puts_it_down():
+    """Per-world eq_active and eq_data on MuJoCo Warp: the touched box is welded to the chest
+    of its own simulation only and stays with it; on the target table it is let go and lies
+    there. The env logic in torch on the device and in numpy on the host: the same steps."""
+    run, numpy_run = weld_run("warp"), weld_run("warp-numpy")
+    held = run["held"]
+    assert held[:STEPS_HELD, 0].all() and not held[:, 1].any() and not held[STEPS_HELD:, 0].any()
+    np.testing.assert_array_equal(run["term.held"][1:], held[:-1])  # the reward's term: held during the step
+    assert (run["box"][:STEPS_HELD, 0, 2] > 1.0).all() and run["box"][-1, 1, 2] < 0.5  # env 1's box fell
+    assert run["on_target"][-1, 0] and run["box"][-1, 0, 2] > 1.0  # put down on the table
+    for k in ("held", "term.held", "on_target"):
+        np.testing.assert_array_equal(run[k], numpy_run[k], err_msg=k)
+    np.testing.assert_array_equal(run["qpos"], numpy_run["qpos"])
+    np.testing.assert_allclose(run["weld"], numpy_run["weld"], rtol=0, atol=1e-6)  # float32 on the device
+    assert np.abs(run["weld"][0, 0, 3:10]).max() > 0.1  # the weld was set
+    for k in ("goal", "reward"):
+        np.testing.assert_allclose(run[k], numpy_run[k], rtol=0, atol=1e-9, err_msg=k)
 
 
 def test_devices_and_backends_are_checked():
@@ -247,6 +305,29 @@ def test_tiny_transfer_on_warp_and_the_gymnasium_env(tmp_path):
     assert obs["state"].shape == (2, 196) and obs["goal"].shape == (2, 2) and np.isfinite(host(reward)).all()
 
 
+@pytest.mark.parametrize("task, primitive_set", [("carry", "humanoid"), ("holdout", "ant")])
+def test_tiny_transfer_on_warp_resumes_exactly(task, primitive_set, tmp_path):
+    """A 128-sample gating run over a bundled set on backend='warp' (device cpu), and one stopped
+    after its first iteration and resumed: the same checkpoint, bit for bit."""
+    import torch
+    from safetensors.torch import load_file
+
+    from imitation.learning.transfer import train_transfer
+
+    overrides = {"num_envs": 16, "steps_per_env": 4, "minibatch": 32, "epochs": 1, "checkpoint_every": 64}
+    kwargs = dict(budget=128, seed=0, overrides=overrides, backend="warp", device="cpu")
+    straight = train_transfer(task, primitive_set, tmp_path / "straight", **kwargs)
+    assert straight["samples"] == 128 and straight["artifact"] and np.isfinite(straight["reward"])
+    stopped = train_transfer(task, primitive_set, tmp_path / "resumed", on_iteration=lambda row: True, **kwargs)
+    assert stopped["stopped"] and stopped["samples"] == 64
+    assert train_transfer(task, primitive_set, tmp_path / "resumed", resume=True, **kwargs)["samples"] == 128
+    a = load_file(tmp_path / "straight" / "checkpoint.safetensors")
+    b = load_file(tmp_path / "resumed" / "checkpoint.safetensors")
+    assert a.keys() == b.keys() and [k for k in a if not torch.equal(a[k], b[k])] == []
+    scene = {"carry": ["env._weld", "env.sim.mocap_pos", "env.sim.eq_active"], "holdout": ["env.theta"]}[task]
+    assert set(scene) <= set(a)  # the task's state is in the checkpoint (and resumed with it)
+
+
 def test_a_blow_up_fails_only_its_world_and_resets_it():
     env = make("heading", "warp", num_envs=2, seed=0)
     env.reset()
@@ -286,33 +367,63 @@ def test_a_model_feature_warp_lacks_is_a_value_error_naming_it():
         physics.make_physics("warp", "humanoid", 1, 240.0, 30.0, edit=noslip_discrete)
 
 
-def test_imitation_heading_and_dribble_on_warp_run_in_torch_without_host_copies():
-    """backend='warp' runs the imitation task's logic in torch on the physics' device: the
-    observations, rewards, terms and flags are tensors there, the physics' arrays are read as
-    zero-copy views (the host copies stay as they were until a snapshot brings them up to date),
-    and the Gymnasium vector env gives tensors too."""
+@pytest.mark.parametrize("task", sorted(CASES))
+def test_every_task_on_warp_runs_in_torch_without_host_copies(task, monkeypatch):
+    """backend='warp' runs every task's logic in torch on the physics' device: observations,
+    rewards, terms and flags are tensors there, and the physics' arrays (carry's tables, weld
+    and touch, the Ant's cfrc_ext among them) are read and written as zero-copy views. Over
+    steps that truncate and reset every episode, the physics' state is not copied between host
+    and device (``WarpSimulation._pull``/``_push`` are not called; the host arrays stay as they
+    were) until a snapshot brings the host arrays up to date. (A reset's start states, drawn on
+    the host, go to the device, and the reset worlds' geom poses come back to lower them onto
+    the ground: on the steps that reset some.)"""
+    import torch
+
+    from imitation.envs.warp_sim import WarpSimulation
+
+    config = dataclasses.replace(tasks.get(task).default_config(), episode_seconds=2 / 30)  # 2 steps
+    env = make(task, "warp", num_envs=2, config=config)
+    env.reset()
+    host_qpos = np.array(env.sim.qpos)
+    copies: list[str] = []
+    for name in ("_pull", "_push"):
+        def counted(self, _method=getattr(WarpSimulation, name), _name=name):
+            copies.append(_name)
+            return _method(self)
+        monkeypatch.setattr(WarpSimulation, name, counted)
+    rng = np.random.default_rng(0)
+    ended = []
+    for _ in range(3):
+        a = torch.as_tensor(CASES[task][1] * rng.standard_normal((2, env.action_size)))
+        state, goal, reward, terminated, truncated, info = env.step(a)
+        ended.append(host(terminated | truncated))
+    assert copies == []
+    assert np.array(ended).any(axis=1).tolist() == [False, True, False]  # every episode truncated at 2 steps
+    terms = [v for k, v in info.items() if k not in ("errors", "done", "final_state", "final_goal")]
+    assert terms  # reward terms and diagnostics
+    for x in (state, goal, reward, terminated, truncated, *terms):
+        assert torch.is_tensor(x) and x.device.type == "cpu"
+    assert state.shape == (2, env.state_size) and goal.shape == (2, env.goal_size)
+    assert reward.dtype == torch.float64 and terminated.dtype == torch.bool
+    if task == "carry":  # written into MuJoCo Warp's own arrays
+        assert all(torch.is_tensor(x) for x in (env._mocap_pos, env._mocap_quat, env._active, env._weld))
+    live = env.sim.live("qpos").numpy()
+    assert np.array_equal(env.sim.qpos, host_qpos) and np.abs(live - host_qpos).max() > 1e-3  # no copy per step
+    arrays, _ = env.snapshot()
+    assert copies == ["_pull"]
+    np.testing.assert_array_equal(arrays["sim.qpos"], live.astype(np.float32).astype(np.float64))
+
+
+@pytest.mark.parametrize("gym_id, kwargs", [("primo/Imitation-v0", {"clips": CLIPS}), ("primo/Carry-v0", {}),
+                                            ("primo/Holdout-v0", {})])
+def test_the_gymnasium_vector_envs_on_warp_give_tensors(gym_id, kwargs):
     import gymnasium
     import torch
 
     import imitation  # noqa: F401  (registers the Gymnasium ids)
 
-    env = make("imitation", "warp", num_envs=2)
-    assert env.torch_arrays
-    state, goal = env.reset()
-    host_qpos = np.array(env.sim.qpos)
-    for _ in range(3):
-        state, goal, reward, terminated, truncated, info = env.step(torch.zeros(2, env.action_size, dtype=torch.float64))
-    for x in (state, goal, reward, terminated, truncated, info["pose"]):
-        assert torch.is_tensor(x) and x.device.type == "cpu"
-    assert state.shape == (2, env.state_size) and reward.dtype == torch.float64 and terminated.dtype == torch.bool
-    live = env.sim.live("qpos").numpy()
-    assert np.array_equal(env.sim.qpos, host_qpos) and np.abs(live - host_qpos).max() > 1e-3  # no copy per step
-    arrays, _ = env.snapshot()
-    np.testing.assert_array_equal(arrays["sim.qpos"], live.astype(np.float32).astype(np.float64))
-    # heading's and dribble's logic is written for torch too; carry's and the Ant's not yet
-    assert make("heading", "warp", num_envs=2).torch_arrays and make("dribble", "warp", num_envs=2).torch_arrays
-    assert not make("carry", "warp", num_envs=2).torch_arrays
-    vec = gymnasium.make_vec("primo/Imitation-v0", num_envs=2, seed=0, clips=CLIPS, backend="warp", device="cpu")
+    vec = gymnasium.make_vec(gym_id, num_envs=2, seed=0, backend="warp", device="cpu", **kwargs)
     obs, _ = vec.reset(seed=0)
-    obs, reward, terminated, truncated, _ = vec.step(torch.zeros(2, env.action_size))
-    assert obs["state"].dtype == torch.float32 and torch.is_tensor(reward) and torch.isfinite(reward).all()
+    obs, reward, terminated, truncated, _ = vec.step(torch.zeros(vec.action_space.shape))
+    assert obs["state"].dtype == torch.float32 and obs["goal"].dtype == torch.float32
+    assert torch.is_tensor(reward) and torch.isfinite(reward).all() and torch.is_tensor(terminated)

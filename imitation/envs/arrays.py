@@ -5,7 +5,8 @@ reward has one home whichever backend runs it.
 numpy 2 and torch share the names the math uses (``cos``, ``sin``, ``arctan2``, ``sqrt``,
 ``exp``, ``abs``, ``where``, ``einsum``, ``sum(x, axis=)``, ``concatenate``, ``stack``, and
 ``x.clip(min=)``); what differs is where a new array lives: ``empty``/``zeros`` here make one
-of the dtype and device of an existing array. Importing this module imports no torch.
+of the dtype and device of an existing array, and how one changes dtype (``float64``).
+Importing this module imports no torch.
 """
 from __future__ import annotations
 
@@ -41,3 +42,8 @@ def constant(values, like):
     if xp is np:
         return np.asarray(values, dtype=like.dtype)
     return xp.as_tensor(np.asarray(values), dtype=like.dtype, device=like.device)
+
+
+def float64(x):
+    """``x`` (flags, integers) as float64 in its own namespace and on its device."""
+    return x.astype(np.float64) if namespace(x) is np else x.double()

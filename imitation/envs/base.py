@@ -12,7 +12,7 @@ each reward term (N,) in ``info`` and ``info["errors"]`` (per simulation message
 failures, non-finite actions and states); ``snapshot() -> (arrays, json)`` and
 ``restore(arrays, json)`` for exact resume. An env whose ``torch_arrays`` is True takes and
 gives torch tensors on its ``device`` instead of numpy arrays (the PPO loop then keeps them on
-the device); every env here is numpy today.
+the device): every task's env on the warp backend, numpy arrays on the native one.
 
 ``BatchEnv`` owns the physics (built by backend name, ``physics.make_physics``), the
 snapshots, ``reset``, and the checks of every step: non-finite actions (replaced by zeros),

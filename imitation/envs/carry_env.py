@@ -27,6 +27,12 @@ within the top's square, its lowest point at most ``place_tolerance`` above the 
 switched off and the box drops onto the table. All of it is the simulations' state: it
 snapshots and restores with them.
 
+The task's logic (tables, weld, touch, goal, reward) is written against ``arrays``' namespace
+(``torch_logic``): on the warp backend it runs in torch on the physics' device, the tables'
+poses, ``eq_active`` and the per-world ``eq_data`` written into MuJoCo Warp's own arrays
+(``writable``); the tables are drawn on the host (the native backend's draws), and the ids of
+the boxes picked up come to the host on the steps that pick some up.
+
 Observations: ``state`` as on the imitation task and ``goal`` (N, 27) in the character's heading
 frame (positions relative to the root's horizontal position, heights above the ground, yaw
 removed; quaternions (w, x, y, z), w >= 0): x_tar (3), q_tar (4), x_src (3), q_src (4) (where
@@ -53,6 +59,7 @@ import numpy as np
 
 from motion import quaternion as quat
 
+from .arrays import constant, copy, float64, namespace
 from .delivery_env import DeliveryConfig, DeliveryEnv
 from .features import heading, heading_frame, yaw_quat, yaw_rotate
 
@@ -91,6 +98,7 @@ class CarryEnv(DeliveryEnv):
     """``DeliveryEnv`` with a box to carry between two tables (humanoid, biped)."""
 
     Config = CarryConfig
+    torch_logic = True
     goal_size = 27
     diagnostics = DeliveryEnv.diagnostics + ("held",)  # held: 1 while the weld holds the box
     _snapshot_fields = DeliveryEnv._snapshot_fields + ("_weld",)
@@ -106,9 +114,10 @@ class CarryEnv(DeliveryEnv):
         self._source, self._target = (int(model.body_mocapid[self.character.body_id(t)]) for t in TABLES)
         self._touch = int(model.sensor_adr[model.sensor(TOUCH).id])
         self._weld_id = int(model.equality(CARRY_WELD).id)
-        self._mocap_pos, self._mocap_quat = self.sim.data("mocap_pos"), self.sim.data("mocap_quat")
-        self._active = self.sim.data("eq_active")
-        self._weld = self.sim.model_field("eq_data")
+        # what the task writes: host arrays, or (torch_arrays) the device's own
+        self._mocap_pos, self._mocap_quat = self.sim.writable("mocap_pos"), self.sim.writable("mocap_quat")
+        self._active = self.sim.writable("eq_active")
+        self._weld = self.sim.writable("eq_data")
         self.clearance = self.footprint(self.config.table_height) + self.config.table_half_size * np.sqrt(2)  # m
 
     def _scene(self, spec: mujoco.MjSpec) -> None:
@@ -146,10 +155,11 @@ class CarryEnv(DeliveryEnv):
         source = self._clear_of_character(self._around(np.zeros((n, 2)), cfg.source_distance), self.clearance)
         target = self._clear_of_character(self._around(source, cfg.target_distance), self.clearance)
         yaw = self.rng.uniform(0.0, 2.0 * np.pi, size=(n, 2))
-        self._mocap_pos[ids, self._source, :2], self._mocap_pos[ids, self._source, 2] = source, 0.0
-        self._mocap_pos[ids, self._target, :2], self._mocap_pos[ids, self._target, 2] = target, 0.0
-        self._mocap_quat[ids, self._source] = yaw_quat(yaw[:, 0])
-        self._mocap_quat[ids, self._target] = yaw_quat(yaw[:, 1])
+        pos, rot = self._mocap_pos, self._mocap_quat
+        pos[ids, self._source, :2], pos[ids, self._source, 2] = constant(source, like=pos), 0.0
+        pos[ids, self._target, :2], pos[ids, self._target, 2] = constant(target, like=pos), 0.0
+        rot[ids, self._source] = constant(yaw_quat(yaw[:, 0]), like=rot)
+        rot[ids, self._target] = constant(yaw_quat(yaw[:, 1]), like=rot)
         b = self._box_qpos
         qpos[:, b:b + 2] = source
         qpos[:, b + 2] = cfg.table_height + cfg.box_half_size
@@ -158,7 +168,7 @@ class CarryEnv(DeliveryEnv):
 
     def table_points(self, table: int, ids=slice(None)) -> np.ndarray:
         """(k, 3) where the box's centre sits on ``table`` (0 source, 1 target), world frame."""
-        point = np.array(self._mocap_pos[ids, (self._source, self._target)[table]])
+        point = copy(self.sim.live("mocap_pos")[ids, (self._source, self._target)[table]])
         point[:, 2] += self.config.table_height + self.config.box_half_size
         return point
 
@@ -169,48 +179,50 @@ class CarryEnv(DeliveryEnv):
     def on_target(self) -> np.ndarray:
         """(N,) whether each box lies on its target table: its centre above the surface and
         within the top's square, its lowest point at most ``place_tolerance`` above it."""
-        cfg = self.config
-        box = self.sim.xpos[:, self._box]
-        table = self._mocap_pos[:, self._target]
-        local = yaw_rotate(-heading(self._mocap_quat[:, self._target]), box - table)
+        cfg, sim = self.config, self.sim
+        box = sim.live("xpos")[:, self._box]
+        xp = namespace(box)
+        table = sim.live("mocap_pos")[:, self._target]
+        local = yaw_rotate(-heading(sim.live("mocap_quat")[:, self._target]), box - table)
         surface = table[:, 2] + cfg.table_height
-        up = self._geom_xmat[:, self._box_geom].reshape(-1, 3, 3)[:, 2, :]  # world z of the box's axes
-        lowest = box[:, 2] - (np.abs(up) * cfg.box_half_size).sum(axis=1)
-        return ((np.abs(local[:, :2]) <= cfg.table_half_size).all(axis=1) & (box[:, 2] >= surface)
+        up = sim.live("geom_xmat")[:, self._box_geom].reshape(-1, 3, 3)[:, 2, :]  # world z of the box's axes
+        lowest = box[:, 2] - (xp.abs(up) * cfg.box_half_size).sum(axis=1)
+        return ((xp.abs(local[:, :2]) <= cfg.table_half_size).all(axis=1) & (box[:, 2] >= surface)
                 & (lowest <= surface + cfg.place_tolerance))
 
     # --- the step ---------------------------------------------------------------------------
 
     def _goal(self, ids, lin, ang) -> np.ndarray:
         root, yaw = self.root_frame(ids)
-        b = self._box
-        positions = np.stack([self.table_points(1, ids), self.table_points(0, ids), self.sim.xpos[ids, b]], axis=1)
-        rotations = np.stack([self._mocap_quat[ids, self._target], self._mocap_quat[ids, self._source],
-                              self.sim.xquat[ids, b]], axis=1)
-        p, v, q = heading_frame(root, yaw, positions, np.stack([lin[:, b], ang[:, b]], axis=1), rotations)
-        return np.concatenate([p[:, 0], q[:, 0], p[:, 1], q[:, 1], p[:, 2], q[:, 2], v[:, 0], v[:, 1]], axis=1)
+        b, sim, xp = self._box, self.sim, namespace(root)
+        positions = xp.stack([self.table_points(1, ids), self.table_points(0, ids), sim.live("xpos")[ids, b]], axis=1)
+        tables = sim.live("mocap_quat")[ids]
+        rotations = xp.stack([tables[:, self._target], tables[:, self._source], sim.live("xquat")[ids, b]], axis=1)
+        p, v, q = heading_frame(root, yaw, positions, xp.stack([lin[:, b], ang[:, b]], axis=1), rotations)
+        return xp.concatenate([p[:, 0], q[:, 0], p[:, 1], q[:, 1], p[:, 2], q[:, 2], v[:, 0], v[:, 1]], axis=1)
 
     def _delivery_target(self) -> np.ndarray:
         return self.table_points(1)
 
     def _reward_terms(self, com_velocity: np.ndarray) -> dict[str, np.ndarray]:
         terms = super()._reward_terms(com_velocity)
-        terms["held"] = self.held().astype(np.float64)
+        terms["held"] = float64(self.held())
         return terms
 
     def _after_step(self) -> None:
         """Pick up a touched box, put down a box on the target, for the next step."""
         held, placed = self.held(), self.on_target()
-        touching = self.sim.sensordata[:, self._touch] <= self.config.touch_distance
-        take = np.flatnonzero(touching & ~held & ~placed)
+        touching = self.sim.live("sensordata")[:, self._touch] <= self.config.touch_distance
+        take = self._nonzero(touching & ~held & ~placed)
         if len(take):
-            holder_pos, holder_quat = self.sim.xpos[take, self._holder], self.sim.xquat[take, self._holder]
+            xpos, xquat = self.sim.live("xpos")[take], self.sim.live("xquat")[take]
+            holder_pos, holder_quat = xpos[:, self._holder], xquat[:, self._holder]
             inverse = quat.conjugate(holder_quat)
             weld = self._weld[take, self._weld_id]
             # The box held where it is: its pose in the holder's frame, anchored at its centre.
             weld[:, 0:3] = 0.0
-            weld[:, 3:6] = quat.rotate(inverse, self.sim.xpos[take, self._box] - holder_pos)
-            weld[:, 6:10] = quat.multiply(inverse, self.sim.xquat[take, self._box])
+            weld[:, 3:6] = quat.rotate(inverse, xpos[:, self._box] - holder_pos)
+            weld[:, 6:10] = quat.multiply(inverse, xquat[:, self._box])
             self._weld[take, self._weld_id] = weld
             self._active[take, self._weld_id] = 1.0
         self._active[held & placed, self._weld_id] = 0.0

@@ -34,6 +34,12 @@ finished environments reset inside the same step, as in ``ImitationEnv``.
 
 Registered tasks: "direction" (the Ant's pre-training, theta in [0, 3 pi / 2]) and "holdout"
 (the transfer task, theta in the held-out [3 pi / 2, 2 pi], ``HOLDOUT``).
+
+The env logic (directions, features, reward terms with ``cfrc_ext``, health, resets) is written
+against ``arrays``' namespace (``torch_logic``): on the warp backend it runs in torch on the
+physics' device. Directions and start states are drawn on the host (the native backend's
+draws), and a reset's geom poses come to the host to place the ant on the ground, on the steps
+that reset some.
 """
 from __future__ import annotations
 
@@ -46,6 +52,7 @@ import numpy as np
 from motion import quaternion as quat
 from motion.characters import geom_z_extent
 
+from .arrays import copy, float64, namespace
 from .base import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ, BatchEnv
 from .features import heading, state_features
 
@@ -101,6 +108,7 @@ class DirectionEnv(BatchEnv):
     """
 
     Config = DirectionConfig
+    torch_logic = True
     diagnostics: tuple[str, ...] = ("normalized_reward",)
     _snapshot_fields = ("theta", "steps")
 
@@ -128,17 +136,19 @@ class DirectionEnv(BatchEnv):
         self._hinge_qpos = model.jnt_qposadr[hinge_of]
         self._hinge_range = model.jnt_range[hinge_of]
         ctrl_lo, ctrl_hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
-        self._half_range = 0.5 * (ctrl_hi - ctrl_lo)
+        half_range = 0.5 * (ctrl_hi - ctrl_lo)
         stand = model.key("stand").qpos.copy()
-        self._default_target = 0.5 * (ctrl_lo + ctrl_hi) if cfg.neutral_pose == "middle" else stand[self._hinge_qpos]
+        default_target = 0.5 * (ctrl_lo + ctrl_hi) if cfg.neutral_pose == "middle" else stand[self._hinge_qpos]
         self._start_qpos = stand
-        self._start_qpos[self._hinge_qpos] = self._default_target
+        self._start_qpos[self._hinge_qpos] = default_target
+        # the PD mapping's constants as the env's kind of array (on the device with torch_arrays)
+        self._default_target, self._half_range = self._array(default_target), self._array(half_range)
         self._max_steps = int(round(cfg.episode_seconds * cfg.control_hz))
-        self.cfrc_ext = self.sim.data("cfrc_ext")
-        self._geom_xpos, self._geom_xmat = self.sim.data("geom_xpos"), self.sim.data("geom_xmat")
+        # bound here: the native batch fills only the fields bound (read through ``live``)
+        self.sim.data("cfrc_ext"), self.sim.data("geom_xpos"), self.sim.data("geom_xmat")
         N = num_envs
-        self.theta = np.zeros(N)
-        self.steps = np.zeros(N, dtype=np.int64)
+        self.theta = self._array(np.zeros(N))
+        self.steps = self._array(np.zeros(N, dtype=np.int64))
 
     # --- resets -----------------------------------------------------------------------------
 
@@ -155,12 +165,13 @@ class DirectionEnv(BatchEnv):
         if len(ids) == 0:
             return
         lo, hi = self.config.theta_range
-        self.theta[ids] = self.rng.uniform(lo, hi, size=len(ids))
+        self.theta[ids] = self._array(self.rng.uniform(lo, hi, size=len(ids)))
         self.steps[ids] = 0
         qpos, qvel = self._start_states(len(ids))
         # The height noise is a drop: the lowest geom starts 0 .. reset_noise / 2 above the ground.
         self._set_start_state(ids, qpos, qvel)
-        lowest = geom_z_extent(self.model, geom_xpos=self._geom_xpos[ids], geom_xmat=self._geom_xmat[ids])[0].min(axis=1)
+        lowest = geom_z_extent(self.model, geom_xpos=self._host(self.sim.live("geom_xpos")[ids]),
+                               geom_xmat=self._host(self.sim.live("geom_xmat")[ids]))[0].min(axis=1)
         clearance = np.abs(qpos[:, self._free_qpos + 2] - self._start_qpos[self._free_qpos + 2]) / 2
         qpos[:, self._free_qpos + 2] += clearance - lowest
         self._set_start_state(ids, qpos, qvel)
@@ -171,10 +182,11 @@ class DirectionEnv(BatchEnv):
         """(state (k, S), goal (k, 2)) of simulations ``ids`` (all by default) in their current
         states (after ``step``, ``reset``, or a ``sim.set_state`` of one's own)."""
         lin, ang = self.sim.body_velocities(ids)
-        xpos, xquat = self.sim.xpos[ids, 1:], self.sim.xquat[ids, 1:]
-        state = state_features(xpos, xquat, lin[:, 1:], ang[:, 1:])
-        relative = self.theta[ids] - heading(self.sim.xquat[ids, self._torso])
-        return state, np.stack([np.cos(relative), np.sin(relative)], axis=1)
+        xpos, xquat = self.sim.live("xpos")[ids], self.sim.live("xquat")[ids]
+        state = state_features(xpos[:, 1:], xquat[:, 1:], lin[:, 1:], ang[:, 1:])
+        relative = self.theta[ids] - heading(xquat[:, self._torso])
+        xp = namespace(relative)
+        return state, xp.stack([xp.cos(relative), xp.sin(relative)], axis=1)
 
     # --- the API (snapshot, restore and reset: BatchEnv's) -----------------------------------
 
@@ -186,8 +198,10 @@ class DirectionEnv(BatchEnv):
     def healthy(self) -> np.ndarray:
         """(N,) whether each simulation's state is finite and its torso within ``healthy_z``."""
         lo, hi = self.config.healthy_z
-        z = self.sim.qpos[:, self._free_qpos + 2]
-        finite = np.isfinite(self.sim.qpos).all(axis=1) & np.isfinite(self.sim.qvel).all(axis=1)
+        qpos, qvel = self.sim.live("qpos"), self.sim.live("qvel")
+        xp = namespace(qpos)
+        z = qpos[:, self._free_qpos + 2]
+        finite = xp.isfinite(qpos).all(axis=1) & xp.isfinite(qvel).all(axis=1)
         return finite & (z >= lo) & (z <= hi)
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
@@ -196,32 +210,33 @@ class DirectionEnv(BatchEnv):
         ("forward", "healthy", "ctrl_cost", "contact_cost"), ``final_state``/``final_goal``/
         ``done`` for finished environments, ``normalized_reward`` (N,) in [0, 1] and
         ``errors`` (per simulation messages: MuJoCo failures, non-finite actions and states)."""
-        cfg = self.config
+        cfg, sim = self.config, self.sim
         actions, errors = self._checked_actions(actions)
-        actions = np.clip(actions, -1.0, 1.0)
-        com_before = self.sim.subtree_com[:, self._torso, :2].copy()
+        xp = namespace(actions)
+        actions = xp.clip(actions, -1.0, 1.0)
+        com_before = copy(sim.live("subtree_com")[:, self._torso, :2])
         self._step_physics(self.targets(actions), errors)
         self.steps += 1
 
-        velocity = (self.sim.subtree_com[:, self._torso, :2] - com_before) / self.sim.dt
-        forward = velocity[:, 0] * np.cos(self.theta) + velocity[:, 1] * np.sin(self.theta)
+        velocity = (sim.live("subtree_com")[:, self._torso, :2] - com_before) / sim.dt
+        forward = velocity[:, 0] * xp.cos(self.theta) + velocity[:, 1] * xp.sin(self.theta)
         healthy = self.healthy()
         failed_now = self._failures(errors)
         lo, hi = cfg.contact_force_clip
         terms = {
             "forward": forward,
-            "healthy": healthy.astype(np.float64),
-            "ctrl_cost": np.square(actions).sum(axis=1),
-            "contact_cost": np.square(np.clip(self.cfrc_ext, lo, hi)).sum(axis=(1, 2)),
+            "healthy": float64(healthy),
+            "ctrl_cost": xp.square(actions).sum(axis=1),
+            "contact_cost": xp.square(xp.clip(sim.live("cfrc_ext"), lo, hi)).sum(axis=(1, 2)),
         }
-        terms = {k: np.where(failed_now, 0.0, v) for k, v in terms.items()}
+        terms = {k: xp.where(failed_now, 0.0, v) for k, v in terms.items()}
         reward = (cfg.forward_weight * terms["forward"] + cfg.healthy_weight * terms["healthy"]
                   - cfg.ctrl_weight * terms["ctrl_cost"] - cfg.contact_weight * terms["contact_cost"])
         terminated = ~healthy | failed_now
         truncated = ~terminated & (self.steps >= self._max_steps)
         info: dict = dict(terms)
         best = cfg.forward_weight * cfg.normal_speed + cfg.healthy_weight
-        info["normalized_reward"] = np.clip(reward / best, 0.0, 1.0)
+        info["normalized_reward"] = xp.clip(reward / best, 0.0, 1.0)
         info["errors"] = errors
         state, goal = self._autoreset(*self.observe(), terminated, truncated, info)
         return state, goal, reward, terminated, truncated, info

@@ -51,8 +51,9 @@ class PhysicsBackend(Protocol):
     ``sensordata``. ``data(name)``: any other per-simulation field of ``mjData`` by name (e.g.
     ``cfrc_ext``, ``mocap_pos``, ``eq_active``, ``geom_xpos``), live and writable where MuJoCo
     lets one write it; ``model_field(name)``: a per-simulation copy of a field of ``mjModel``
-    (e.g. ``eq_data``), writable, (N, ...). Built with ``device`` ("cpu", "cuda"): a backend
-    refuses, with a ValueError, a device it cannot run on.
+    (e.g. ``eq_data``), writable, (N, ...); ``writable(name)``: either, as the env logic writes
+    it (host arrays, or the device's own where the logic runs there). Built with ``device``
+    ("cpu", "cuda"): a backend refuses, with a ValueError, a device it cannot run on.
     """
 
     character: object  # motion.characters.Character of the compiled model (with the task's scene)
@@ -96,6 +97,8 @@ class PhysicsBackend(Protocol):
     def data(self, name: str) -> np.ndarray: ...
 
     def model_field(self, name: str) -> np.ndarray: ...
+
+    def writable(self, name: str): ...
 
 
 def backend_names() -> list[str]:
@@ -209,6 +212,13 @@ class BatchPhysics:
         (``WarpSimulation.use_device_arrays``) a float64 torch tensor there."""
         value = getattr(self, name, None)
         return self.data(name) if value is None else value
+
+    def writable(self, name: str):
+        """A per-simulation field the env logic writes as well as reads (a scene's ``mocap_pos``,
+        ``mocap_quat``, ``eq_active``; ``eq_data``, the model's per-simulation copy): the host
+        array (``data(name)``, ``model_field("eq_data")``), or where a backend keeps the env
+        logic on its device the device's own array (``WarpSimulation.writable``)."""
+        return self.model_field(name) if name == "eq_data" else self.data(name)
 
     def body_velocities(self, ids: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """World linear velocity at each body's origin and angular velocity, (n, nbody, 3) each,

@@ -22,9 +22,9 @@ other than the feet touches the ground (``Simulation.ground_contact``), when MuJ
 that simulation, on a non-finite action or state; it is truncated at ``episode_seconds``.
 Finished environments reset inside the same step (``base.BatchEnv``).
 
-A task whose own logic is written against ``arrays``' namespace (``torch_logic``: heading) runs
-in torch on the warp backend's device, as the imitation task does; start states are drawn on the
-host (the native backend's draws) and the reset worlds' geom poses come to the host to lower
+A task whose own logic is written against ``arrays``' namespace (``torch_logic``: heading,
+carry, dribble) runs in torch on the warp backend's device, as the imitation task does; start
+states are drawn on the host (the native backend's draws) and the reset worlds' geom poses come to the host to lower
 them onto the ground, on the steps that reset some.
 """
 from __future__ import annotations

@@ -44,7 +44,7 @@ class BatchVecEnv(VectorEnv):
     """A Gymnasium ``VectorEnv`` over one of primo's batch environments (``ImitationEnv``,
     ``DirectionEnv``, a transfer task's): the batch env steps all N simulations in one call;
     this adds spaces, float32 observations and Gymnasium's info conventions. Over an env with
-    ``torch_arrays`` (the imitation task on the warp backend) observations, rewards and flags are
+    ``torch_arrays`` (every task on the warp backend) observations, rewards and flags are
     torch tensors on its device (float32 observations) and actions may be; numpy otherwise."""
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}

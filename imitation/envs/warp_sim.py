@@ -15,11 +15,12 @@ caller may write (state, controls, mocap poses, active equalities, per-world ``e
 back to it before the next one. MuJoCo Warp computes in float32, which is where the two
 backends' trajectories part (``tests/test_warp_backend.py`` states by how much).
 
-With ``use_device_arrays()`` (the env logic in torch on the device: the imitation task) the
-seam is torch instead: ``live``, ``step``, ``set_state`` and ``forward`` read and write
-zero-copy torch views of MuJoCo Warp's own arrays (``wp.to_torch``), with no host copy per call
-(only whether any world failed, a flag, comes to the host each step); the host arrays are
-brought up to date for snapshots. On CUDA, torch's default stream and Warp's (blocking) stream
+With ``use_device_arrays()`` (the env logic in torch on the device: every task's) the seam is
+torch instead: ``live``, ``writable`` (a scene's mocap poses, ``eq_active``, the per-world
+``eq_data``), ``step``, ``set_state`` and ``forward`` read and write zero-copy torch views of
+MuJoCo Warp's own arrays (``wp.to_torch``), with no host copy per call (only whether any world
+failed, a flag, comes to the host each step); the host arrays are brought up to date for
+snapshots. On CUDA, torch's default stream and Warp's (blocking) stream
 are ordered, so what torch writes into a view is what the next launch reads.
 
 Failures: MuJoCo Warp neither raises nor resets a simulation that blows up; a world whose state
@@ -42,7 +43,8 @@ from .physics import BatchPhysics, StepErrors, compile_character
 #: Fields a caller may write, pushed to the device before each call (the rest are outputs).
 INPUTS = ("qpos", "qvel", "ctrl", "qacc_warmstart", "time", "mocap_pos", "mocap_quat", "eq_active",
           "qfrc_applied", "xfrc_applied")
-#: Fields the device-array mode reads and writes as torch views.
+#: Fields the device-array mode reads and writes as torch views from the start (others, such as
+#: ``cfrc_ext`` or a scene's ``mocap_pos``, become views when first asked for).
 VIEWS = ("qpos", "qvel", "ctrl", "xpos", "xquat", "cvel", "subtree_com", "sensordata", "time", "qacc_warmstart",
          "geom_xpos", "geom_xmat")
 #: MuJoCo's bound on state values (mjMAXVAL): beyond it the native backend resets a simulation.
@@ -223,11 +225,32 @@ class WarpSimulation(BatchPhysics):
         self._views["overflow"] = self._wp.to_torch(self._overflow)
         self.device_arrays = True
 
+    def _view(self, name: str):
+        """The zero-copy torch view of ``mjData`` field ``name`` (or of the per-world
+        ``eq_data``, without Warp's padding), made on first use."""
+        if name not in self._views:
+            if name == "eq_data":
+                self._views[name] = self._wp.to_torch(self._m.eq_data)[..., :self.model.eq_data.shape[1]]
+            else:
+                field = getattr(self._d, name, None)
+                if field is None or not hasattr(field, "numpy"):
+                    raise KeyError(f"MuJoCo Warp's Data has no per-world field {name!r}")
+                self._views[name] = self._wp.to_torch(field)
+        return self._views[name]
+
     def live(self, name: str):
         if self.device_arrays:
-            view = self._views[name]
+            view = self._view(name)
             return (view.reshape(view.shape[:2] + (9,)) if view.ndim == 4 else view).double()  # matrices flat
         return super().live(name)
+
+    def writable(self, name: str):
+        """In the device-array mode the device's own array, a zero-copy torch view in Warp's
+        dtype (float32, ``eq_active`` bool): what the env logic writes there is what the next
+        call reads. Otherwise the host array (``BatchPhysics.writable``)."""
+        if self.device_arrays:
+            return self._view(name)
+        return super().writable(name)
 
     def _index(self, ids):
         import torch
