@@ -45,6 +45,7 @@ class Simulation(BatchPhysics):
         self.time = b.bind("time")
         self.qacc_warmstart = b.bind("qacc_warmstart")
         self._clock = np.array(self.time)
+        self._bound: dict[str, np.ndarray] = {}
         self._init_derived()
 
     def _run(self, call) -> StepErrors:
@@ -94,8 +95,11 @@ class Simulation(BatchPhysics):
         self._clock[:] = clock
 
     def data(self, name: str) -> np.ndarray:
-        """The live (N, ...) array of ``mjData`` field ``name`` of every simulation."""
-        return self.batch.bind(name)
+        """The live (N, ...) array of ``mjData`` field ``name`` of every simulation (bound once:
+        a binding costs ~10 us, and the env logic reads some fields several times a step)."""
+        if name not in self._bound:
+            self._bound[name] = self.batch.bind(name)
+        return self._bound[name]
 
     def model_field(self, name: str) -> np.ndarray:
         """A per-simulation (N, ...) copy of ``mjModel`` field ``name``, written back through
