@@ -14,7 +14,9 @@ const CURVE_REFRESH_MS = 5000;
 const KEY_STORE = "primo-api-key";
 const SVG = "http://www.w3.org/2000/svg";
 
-const state = {key: sessionStorage.getItem(KEY_STORE) || "", sets: null, leaving: []};
+// generation: how many times the page has left a view; a view whose answers come after it was
+// left (a quick click elsewhere) draws nothing and follows nothing.
+const state = {key: sessionStorage.getItem(KEY_STORE) || "", sets: null, leaving: [], generation: 0};
 const $ = (selector) => document.querySelector(selector);
 
 // --- DOM ------------------------------------------------------------------------------------
@@ -252,7 +254,14 @@ function onLeave(fn) {
 }
 
 function leave() {
+  state.generation++;
   for (const fn of state.leaving.splice(0)) fn();
+}
+
+// A function telling whether the view being drawn now is still the page's.
+function current() {
+  const generation = state.generation;
+  return () => generation === state.generation;
 }
 
 async function route() {
@@ -263,6 +272,7 @@ async function route() {
   const parts = path.split("/").filter(Boolean);
   for (const a of document.querySelectorAll("nav a")) a.classList.toggle("here", a.dataset.nav === parts[0]);
   const main = $("#main");
+  const shown = current();
   main.replaceChildren(el("p", {class: "loading"}, "Loading…"));
   try {
     if (parts[0] === "jobs" && parts[1]) await jobView(main, decodeURIComponent(parts[1]));
@@ -270,7 +280,7 @@ async function route() {
     else if (parts[0] === "submit") await submitView(main);
     else await jobsView(main, params);
   } catch (e) {
-    if (e.status === 401) return;
+    if (e.status === 401 || !shown()) return;
     main.replaceChildren(el("p", {class: "error"}, e.message));
   }
 }
@@ -315,7 +325,9 @@ async function jobsView(main, params) {
   const query = new URLSearchParams({limit: limit || PAGE_SIZE});
   if (status) query.set("status", status);
   if (cursor) query.set("cursor", cursor);
+  const shown = current();
   const [page, known] = await Promise.all([api(`/v1/jobs?${query}`), sets()]);
+  if (!shown()) return;
 
   const link = (c, t) => {
     const q = new URLSearchParams();
@@ -397,7 +409,9 @@ function json(value) {
 }
 
 async function jobView(main, id) {
+  const shown = current();
   const [first, known] = await Promise.all([api(`/v1/jobs/${enc(id)}`), sets()]);
+  if (!shown()) return;
   let job = first;
   const set = known.get(job.primitive_set);
   const head = el("div", {class: "job-head"});
@@ -496,6 +510,7 @@ async function jobView(main, id) {
     el("section", {}, el("h3", {}, "Events"), el("table", {id: "events", class: "grid"},
       el("thead", {}, el("tr", {}, ["#", "time", "type", "data"].map((c) => el("th", {}, c)))), log)));
   await loadCurve();
+  if (!shown()) return;
 
   const stop = follow(job.id, (event) => {
     log.append(el("tr", {"data-type": event.type}, el("td", {}, event.seq), el("td", {}, when(event.created_at)),
@@ -608,8 +623,10 @@ const UPLOAD_TYPES = [[/\.zip$/i, "application/zip"], [/\.(tar\.gz|tgz|gz)$/i, "
                       [/\.tar$/i, "application/x-tar"]];
 
 async function setsView(main) {
+  const shown = current();
   const known = await sets(true);
   const details = await Promise.all([...known.keys()].map((id) => api(`/v1/primitive-sets/${enc(id)}`)));
+  if (!shown()) return;
   const body = el("tbody");
   for (const s of details) {
     const m = s.manifest;
@@ -695,7 +712,9 @@ function field(name, label, input, hint) {
 }
 
 async function submitView(main) {
+  const shown = current();
   const [tasks, known] = await Promise.all([api("/v1/tasks"), sets()]);
+  if (!shown()) return;
   const option = (value, text, selected) => el("option", {value, selected}, text);
   const inputs = {
     task: el("select", {id: "task", name: "task"},
