@@ -27,11 +27,18 @@ machine's speed drifts by up to 2x over seconds (the same raw Batch.step call me
 A per-part split of the env's step (one more, separately timed env run per N, each part wrapped
 with time.perf_counter) shows where the non-physics time goes.
 
+With --task T (default imitation) the same for any task of the registry on its first
+character (carry, dribble, heading: the humanoid, standing starts; direction, holdout: the Ant),
+``tasks.make(T, ..., config=<the task's default with nthread=--threads>)``; the raw batch then
+also starts from the env's scene state (mocap poses, active equalities: carry's tables), and
+the per-part split, which names ImitationEnv's parts, is left out.
+
 Target: env steps/s >= 0.8 x raw physics steps/s at every N.
 
-Run from the repository root:  .venv/bin/python bench/env_throughput.py [--sizes 64 512] [--json]
+Run from the repository root:  .venv/bin/python bench/env_throughput.py [--task T] [--sizes 64 512] [--json]
 """
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -48,6 +55,7 @@ import numpy as np  # noqa: E402
 from mujoco import batch  # noqa: E402
 
 import imitation.envs.imitation_env as imitation_env  # noqa: E402
+from imitation.envs import tasks  # noqa: E402
 from imitation.envs.imitation_env import ImitationConfig, ImitationEnv  # noqa: E402
 
 CORPUS_DIR = REPO_ROOT / "data_fixtures" / "humanoid"
@@ -71,9 +79,19 @@ class Timed:
             self.calls += 1
 
 
-def build_env(n: int, threads: int, corpus: list[Path]) -> ImitationEnv:
-    return ImitationEnv("humanoid", [str(p) for p in corpus], num_envs=n, seed=0,
-                        config=ImitationConfig(nthread=threads))
+def build_env(task: str, n: int, threads: int, corpus: list[Path]):
+    if task == "imitation":
+        return ImitationEnv("humanoid", [str(p) for p in corpus], num_envs=n, seed=0,
+                            config=ImitationConfig(nthread=threads))
+    entry = tasks.get(task)
+    config = dataclasses.replace(entry.default_config(), nthread=threads)
+    return tasks.make(task, entry.characters[0], n, 0, config=config)
+
+
+def scene_state(env) -> dict[str, np.ndarray]:
+    """The scene's state beyond qpos and qvel (mocap poses, active equalities), as snapshotted."""
+    snapshot = env.sim.snapshot()
+    return {k: snapshot[k] for k in ("mocap_pos", "mocap_quat", "eq_active") if k in snapshot}
 
 
 def time_env(env: ImitationEnv, actions: np.ndarray) -> dict:
@@ -93,9 +111,12 @@ def time_env(env: ImitationEnv, actions: np.ndarray) -> dict:
     return {"seconds": seconds, "physics_seconds": timed.seconds, "terminated": terminated, "done": dones}
 
 
-def time_raw(raw: batch.Batch, qpos: np.ndarray, qvel: np.ndarray, targets: np.ndarray, substeps: int) -> dict:
-    """Time K raw Batch.step calls from state (qpos, qvel) with ctrl = targets[k]."""
+def time_raw(raw: batch.Batch, qpos: np.ndarray, qvel: np.ndarray, targets: np.ndarray, substeps: int,
+             scene: dict[str, np.ndarray]) -> dict:
+    """Time K raw Batch.step calls from state (qpos, qvel) and ``scene`` with ctrl = targets[k]."""
     raw.reset(None, stage=mujoco.mjtStage.mjSTAGE_NONE)
+    for k, v in scene.items():
+        raw.bind(k)[:] = v
     raw.bind("qpos")[:] = qpos
     raw.bind("qvel")[:] = qvel
     raw.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
@@ -157,9 +178,9 @@ def time_parts(env: ImitationEnv, actions: np.ndarray) -> dict:
     return {"seconds": total, "parts": parts, "calls": {n: t.calls for n, t in wrapped.items()}}
 
 
-def measure(n: int, steps: int, warmup: int, repeat: int, threads: int, corpus: list[Path],
+def measure(task: str, n: int, steps: int, warmup: int, repeat: int, threads: int, corpus: list[Path],
             rng: np.random.Generator) -> dict:
-    env = build_env(n, threads, corpus)
+    env = build_env(task, n, threads, corpus)
     env.reset()
     warm = rng.uniform(-1.0, 1.0, size=(warmup, n, env.action_size))
     for a in warm:
@@ -168,17 +189,18 @@ def measure(n: int, steps: int, warmup: int, repeat: int, threads: int, corpus: 
     targets = env.targets(actions)
     raw = batch.Batch(env.sim.model, nsim=n, nthread=threads)
     # Warm the raw batch (thread pool, caches) from the env's current state.
-    time_raw(raw, env.sim.qpos.copy(), env.sim.qvel.copy(), targets[:min(steps, 5)], env.sim.substeps)
+    time_raw(raw, env.sim.qpos.copy(), env.sim.qvel.copy(), targets[:min(steps, 5)], env.sim.substeps,
+             scene_state(env))
     best_env = best_raw = None
     for _ in range(repeat):
-        qpos, qvel = env.sim.qpos.copy(), env.sim.qvel.copy()
+        qpos, qvel, scene = env.sim.qpos.copy(), env.sim.qvel.copy(), scene_state(env)
         e = time_env(env, actions)
-        r = time_raw(raw, qpos, qvel, targets, env.sim.substeps)
+        r = time_raw(raw, qpos, qvel, targets, env.sim.substeps, scene)
         if best_env is None or e["seconds"] < best_env["seconds"]:
             best_env = e
         if best_raw is None or r["seconds"] < best_raw["seconds"]:
             best_raw = r
-    split = time_parts(env, actions)
+    split = time_parts(env, actions) if task == "imitation" else None  # the parts are ImitationEnv's
     k_total = n * steps
     env_rate = k_total / best_env["seconds"]
     raw_rate = k_total / best_raw["seconds"]
@@ -194,11 +216,12 @@ def measure(n: int, steps: int, warmup: int, repeat: int, threads: int, corpus: 
         "physics_fraction": best_env["physics_seconds"] / best_env["seconds"],
         "episodes_ended": best_env["done"], "terminated": best_env["terminated"],
         "raw_errors": best_raw["errors"],
+        "ok": env_rate / raw_rate >= TARGET_RATIO,
+    } | ({} if split is None else {
         "split_ms_per_step": {k: v * per_step_us / 1e3 for k, v in split["parts"].items()},
         "split_total_ms_per_step": split["seconds"] * per_step_us / 1e3,
         "split_calls_per_step": {k: v / steps for k, v in split["calls"].items()},
-        "ok": env_rate / raw_rate >= TARGET_RATIO,
-    }
+    })
 
 
 
@@ -209,7 +232,9 @@ def print_report(machine: dict, rows: list[dict], args, corpus: list[Path]) -> N
     print(f"machine: {machine['cpu']}, {machine['cpu_count']} CPUs, {machine['platform']}")
     print(f"python {machine['python']}, numpy {machine['numpy']}, mujoco {machine['mujoco']}")
     r0 = rows[0]
-    print(f"humanoid, {len(corpus)} bundled clips; physics {r0['physics_hz']:g} Hz, control {r0['control_hz']:g} Hz "
+    what = (f"humanoid, {len(corpus)} bundled clips" if args.task == "imitation"
+            else f"{args.task}, {tasks.get(args.task).characters[0]}")
+    print(f"{what}; physics {r0['physics_hz']:g} Hz, control {r0['control_hz']:g} Hz "
           f"({r0['substeps']} substeps); {args.threads} threads; uniform random actions in [-1, 1]; "
           f"best of {args.repeat}, after {args.warmup} warm-up steps")
     print()
@@ -226,6 +251,15 @@ def print_report(machine: dict, rows: list[dict], args, corpus: list[Path]) -> N
     print("env ms/step = physics (inside env.sim.step) + rest (Python/numpy); raw ms = one raw Batch.step call; "
           "phys/env = physics share of the env step; ended = episodes ended in the timed run")
     print()
+    if "split_ms_per_step" in r0:
+        print_split(rows)
+    ok = all(r["ok"] for r in rows)
+    worst = min(rows, key=lambda r: r["ratio"])
+    print(f"target env/raw >= {TARGET_RATIO:g} at every N: {'PASS' if ok else 'FAIL'} "
+          f"(lowest {worst['ratio']:.3f} at N={worst['num_envs']})")
+
+
+def print_split(rows: list[dict]) -> None:
     print("per-part split of one env step, ms (separate timed run, each part wrapped):")
     names = list(rows[0]["split_ms_per_step"])
     width = max(len(n) for n in names) + 2
@@ -237,10 +271,6 @@ def print_report(machine: dict, rows: list[dict], args, corpus: list[Path]) -> N
         print(f"{'calls/step ' + name.split()[0]:<{width}}"
               + "".join(f"{r['split_calls_per_step'][name]:>10.2f}" for r in rows))
     print()
-    ok = all(r["ok"] for r in rows)
-    worst = min(rows, key=lambda r: r["ratio"])
-    print(f"target env/raw >= {TARGET_RATIO:g} at every N: {'PASS' if ok else 'FAIL'} "
-          f"(lowest {worst['ratio']:.3f} at N={worst['num_envs']})")
 
 
 
@@ -248,6 +278,8 @@ def print_report(machine: dict, rows: list[dict], args, corpus: list[Path]) -> N
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", choices=tasks.names(), default="imitation",
+                        help="the task to step (default imitation; others on their first character)")
     parser.add_argument("--sizes", type=positive_int, nargs="+", default=list(DEFAULT_SIZES),
                         help="numbers of environments N to measure (default 64 128 256 512)")
     parser.add_argument("--steps", type=positive_int, default=None,
@@ -277,10 +309,10 @@ def main() -> int:
     rows = []
     for n in args.sizes:
         steps = args.steps or max(MIN_STEPS, math.ceil(args.env_steps / n))
-        rows.append(measure(n, steps, args.warmup, args.repeat, args.threads, corpus, rng))
+        rows.append(measure(args.task, n, steps, args.warmup, args.repeat, args.threads, corpus, rng))
     machine = machine_info("mujoco")
     if args.json:
-        print(json.dumps({"machine": machine, "threads": args.threads, "corpus": [p.name for p in corpus],
+        print(json.dumps({"machine": machine, "task": args.task, "threads": args.threads, "corpus": [p.name for p in corpus],
                           "rows": rows, "target_ratio": TARGET_RATIO,
                           "ok": all(r["ok"] for r in rows)}, indent=2))
     else:
