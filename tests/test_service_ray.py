@@ -169,17 +169,17 @@ def test_a_killed_service_follows_collects_and_resumes_its_jobs_on_restart(serve
     server = serve()
     with Client(server.url) as client:
         # short takes a node; the two halves share the other.
-        short = submit(client, 6 * ITERATION, resources={"cpus": 1})
+        short = submit(client, 4 * ITERATION, resources={"cpus": 1})
         node_of(short)
-        on = submit(client, 30 * ITERATION, resources={"cpus": 0.5})
-        lost = submit(client, 30 * ITERATION, resources={"cpus": 0.5})
+        on = submit(client, 12 * ITERATION, resources={"cpus": 0.5})
+        lost = submit(client, 12 * ITERATION, resources={"cpus": 0.5})
         for job in (short, on, lost):
             wait_for(f"{job['id']} to ship a checkpoint", lambda job=job: progressed(client, job, ITERATION, True))
     server.kill()
     ray.kill(actor(lost, 1))  # its node's trouble while no server ran
     wait_for("the short job to finish with no server", lambda: ray.get(
         actor(short, 1).poll.remote({}), timeout=TIMEOUT_S)["state"] == "succeeded", every=1.0)
-    assert actor(on, 1) is not None
+    assert ray.get(actor(on, 1).poll.remote({}), timeout=TIMEOUT_S)["state"] == "training"  # to be followed on
 
     server = serve()
     with Client(server.url) as client:
@@ -200,9 +200,9 @@ def test_a_killed_service_follows_collects_and_resumes_its_jobs_on_restart(serve
 def test_a_job_whose_node_dies_resumes_on_the_other_from_its_shipped_checkpoint(serve, cluster, tmp_path):
     server = serve()
     with Client(server.url) as client:
-        job = submit(client, 24 * ITERATION)
+        job = submit(client, 12 * ITERATION)
         first = node_of(job)
-        wait_for("a shipped checkpoint", lambda: progressed(client, job, 3 * ITERATION, True))
+        wait_for("a shipped checkpoint", lambda: progressed(client, job, 2 * ITERATION, True))
         doomed = next(n for n in cluster.worker_nodes if n.node_id == first)
         cluster.remove_node(doomed, allow_graceful=False)
         try:

@@ -39,6 +39,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from imitation.learning import run_folder as names
 from primo.files import atomic_write_bytes
 
 from ..config import Settings
@@ -203,7 +204,8 @@ class RayExecutor:
             return
         folder = self.settings.jobs_dir / flight.job_id
         try:
-            for name, (version, content) in sorted(answer["files"].items()):
+            # The checkpoint last: a data dir never holds a checkpoint newer than its metrics.
+            for name, (version, content) in sorted(answer["files"].items(), key=lambda f: f[0] == names.CHECKPOINT):
                 path = folder / name
                 path.parent.mkdir(parents=True, exist_ok=True)
                 atomic_write_bytes(path, content)
@@ -275,6 +277,8 @@ class RayExecutor:
             impossible: dict[str, str] = {}
 
             def fits(row) -> bool:
+                if row["status"] == "cancelling":
+                    return True  # a lost attempt of a job being cancelled: claim cancels it, starts nothing
                 r = job_resources(json.loads(row["request"]))
                 if not any(n.get("CPU", 0.0) >= r["cpus"] and n.get("GPU", 0.0) >= r["gpus"] for n in alive):
                     largest = max(alive, key=lambda n: (n.get("GPU", 0.0), n.get("CPU", 0.0)), default={})
@@ -297,7 +301,6 @@ class RayExecutor:
     def _launch(self, row) -> None:
         """Start attempt ``row['attempt']`` of the claimed job as a detached actor, handing it
         the primitive set and, when the service holds one, the checkpoint to resume from."""
-        from imitation.learning import run_folder as names
         job_id, attempt, request = row["id"], row["attempt"], json.loads(row["request"])
         resources = job_resources(request)
         primitive_set = self.store.get_primitive_set(request["primitive_set"])

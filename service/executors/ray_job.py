@@ -97,18 +97,20 @@ class JobAttempt:
             return {"state": self._state, "figures": self._figures, "files": files, "outcome": self._outcome}
 
     def _ship(self, names_: tuple[str, ...]) -> None:
-        """Read those of ``names_`` that changed since last read; they go with the next poll."""
+        """Read those of ``names_`` that changed since last read; they go with the next poll, all
+        in one (a checkpoint never travels without the metrics written with it)."""
+        changed = {}
         for name in names_:
             path = self.run.path / name
             try:
                 st = path.stat()
             except FileNotFoundError:
                 continue
-            if self._seen.get(name) == (st.st_mtime_ns, st.st_size):
-                continue
-            content = path.read_bytes()
-            self._seen[name] = (st.st_mtime_ns, st.st_size)
-            with self._lock:
+            if self._seen.get(name) != (st.st_mtime_ns, st.st_size):
+                changed[name] = path.read_bytes()
+                self._seen[name] = (st.st_mtime_ns, st.st_size)
+        with self._lock:
+            for name, content in changed.items():
                 self._version += 1
                 self._files[name] = (self._version, content)
 
