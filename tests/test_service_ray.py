@@ -137,10 +137,14 @@ def test_two_jobs_on_two_nodes_one_cancelled_the_other_downloaded_and_evaluated(
     server = serve()
     with Client(server.url) as client:
         assert client.health()["workers"] == 3  # Ray nodes alive: the head and two
+        too_big = submit(client, ITERATION, resources={"cpus": 4})
         short = submit(client, 4 * ITERATION, resources={"cpus": 1})
         long = submit(client, 400 * ITERATION)
         assert short["resources"] == {"cpus": 1.0, "gpus": 0.0} == long["resources"]
         assert node_of(short) != node_of(long)  # one CPU each: one node each
+        refused = finished(client, too_big)
+        assert refused["status"] == "failed" and refused["error"]["code"] == "invalid_request", refused
+        assert refused["error"]["message"].startswith("resources: the job asks for 4 CPUs"), refused
 
         wait_for("the long job's progress", lambda: progressed(client, long, ITERATION))
         client.cancel(long["id"])
@@ -252,3 +256,14 @@ def test_executor_ray_without_ray_installed_says_what_to_install(tmp_path):
     assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
     assert r.stderr.strip().splitlines() == ['primo serve: the ray executor needs Ray: pip install "primo[ray]"']
     assert not (tmp_path / "data").exists()
+
+
+@pytest.mark.skipif(ray is None, reason='needs Ray: pip install "primo[ray]"')
+def test_executor_ray_without_a_cluster_there_is_one_line_and_exit_1(tmp_path):
+    from service_helpers import free_port
+    r = subprocess.run([sys.executable, "-m", "primo", "serve", "--data-dir", str(tmp_path / "data"), "--executor",
+                        "ray", "--ray-address", f"127.0.0.1:{free_port()}"], capture_output=True, text=True,
+                       cwd=REPO, timeout=60)
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip().startswith("primo serve: error: cannot join the Ray cluster at 127.0.0.1:"), r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "data").exists()

@@ -171,18 +171,13 @@ def run_serve(args) -> int:
             from service.executors import RAY_MISSING
             print(f"primo serve: {RAY_MISSING}", file=sys.stderr)
             return 1
+        from service.executors.ray_executor import connect
+        connect(settings)  # here, so that a cluster not there is one line and exit 1
     try:
         lock = DataDirLock(settings.data_dir).acquire()
     except DataDirBusy as e:
         print(f"primo serve: {e}", file=sys.stderr)
         return 1
-    if settings.executor == "ray":
-        from service.executors.ray_executor import connect
-        try:
-            connect(settings)  # here, so that a cluster not there is one line and exit 1
-        except ValueError:
-            lock.release()
-            raise
     if args.host not in ("127.0.0.1", "localhost", "::1") and not settings.api_key:
         print(f"primo serve: warning: listening on {args.host} without an API key (set PRIMO_API_KEY)",
               file=sys.stderr)

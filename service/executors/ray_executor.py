@@ -53,6 +53,7 @@ TICK_S = 0.25
 CLAIM_EVERY_S = 0.5
 NODES_EVERY_S = 2.0
 CLOSE_WAIT_S = 10.0
+CONNECT_TIMEOUT_S = 5.0
 log = logging.getLogger("primo.service")
 
 
@@ -68,6 +69,14 @@ def connect(settings: Settings) -> None:
     if ray.is_initialized():
         return
     address = settings.ray_address or "auto"
+    host, _, port = address.rpartition(":")
+    if host and port.isdigit() and "://" not in address:
+        # Ray retries an address nobody answers on for minutes: ask the head's port first.
+        try:
+            socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
+        except OSError as e:
+            raise ValueError(f"cannot join the Ray cluster at {address}: {e.strerror or e} (is `ray start --head` "
+                             "running there?)") from None
     try:
         ray.init(address=address, namespace=NAMESPACE, log_to_driver=False, logging_level=logging.WARNING)
     except (ConnectionError, RuntimeError, ValueError) as e:
