@@ -180,6 +180,9 @@ def test_a_killed_service_follows_collects_and_resumes_its_jobs_on_restart(serve
         for job in (short, on, lost):
             wait_for(f"{job['id']} to ship a checkpoint", lambda job=job: progressed(client, job, ITERATION, True))
     server.kill()
+    r = subprocess.run([sys.executable, "-m", "primo", "serve", "--data-dir", str(tmp_path / "data")],
+                       capture_output=True, text=True, cwd=REPO, timeout=60)  # a local pool would rerun them
+    assert r.returncode == 1 and "3 job(s)" in r.stderr and "--executor ray" in r.stderr, r.stderr
     ray.kill(actor(lost, 1))  # its node's trouble while no server ran
     wait_for("the short job to finish with no server", lambda: ray.get(
         actor(short, 1).poll.remote({}), timeout=TIMEOUT_S)["state"] == "succeeded", every=1.0)

@@ -178,6 +178,16 @@ def run_serve(args) -> int:
     except DataDirBusy as e:
         print(f"primo serve: {e}", file=sys.stderr)
         return 1
+    if settings.executor == "local" and settings.db_path.is_file():
+        from service.executors import on_ray
+        from service.store import JobStore
+        followed = on_ray(JobStore(settings.db_path))
+        if followed:
+            lock.release()
+            print(f"primo serve: {len(followed)} job(s) of {settings.data_dir} run on a Ray cluster "
+                  f"({', '.join(followed[:3])}{', ...' if len(followed) > 3 else ''}): serve it with --executor ray "
+                  "to follow them (local workers would run them a second time)", file=sys.stderr)
+            return 1
     if args.host not in ("127.0.0.1", "localhost", "::1") and not settings.api_key:
         print(f"primo serve: warning: listening on {args.host} without an API key (set PRIMO_API_KEY)",
               file=sys.stderr)

@@ -51,6 +51,15 @@ def create_executor(settings: Settings, store: JobStore) -> Executor | None:
     return WorkerPool(settings, store)
 
 
+RAY_OWNER = "ray:"  # the lease owners of the Ray executor's jobs begin so
+
+
+def on_ray(store: JobStore) -> list[str]:
+    """The running jobs a Ray executor follows (their actors may train on while no server runs):
+    a local pool must not resume them, or they would run twice at once."""
+    return [r["id"] for r in store.active() if (r["lease_owner"] or "").startswith(RAY_OWNER)]
+
+
 def resources_of(request: JobCreate, settings: Settings) -> dict:
     """The job's resources as stored: what it asked for, the task's defaults for the rest. The
     local pool has no GPU to hand out where its learners run on the CPU: gpus above 0 there is a

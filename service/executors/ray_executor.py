@@ -45,6 +45,7 @@ from primo.files import atomic_write_bytes
 from ..config import Settings
 from ..models import default_resources
 from ..store import JobStore
+from . import RAY_OWNER
 from .local import LEASE_S, MAX_LOST, PROGRESS_EVENT_S
 from .ray_job import JobAttempt
 
@@ -107,7 +108,7 @@ def job_resources(request: dict) -> dict:
 class RayExecutor:
     def __init__(self, settings: Settings, store: JobStore):
         self.settings, self.store = settings, store
-        self.owner = f"ray:{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(4)}"
+        self.owner = f"{RAY_OWNER}{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(4)}"
         self._flights: dict[str, Flight] = {}
         self._closing = threading.Event()
         self._thread: threading.Thread | None = None
