@@ -20,8 +20,8 @@ class Settings:
     beyond). backend / device: the physics backend every job trains on and where its
     learner runs (``imitation.envs.physics``: native or warp; cpu or cuda), the machine's choice,
     not a job's. executor: where jobs run, "local" (``workers`` processes beside the API) or
-    "ray" (each job a Ray actor on the cluster at ``ray_address``; None: Ray's own default,
-    $RAY_ADDRESS or a cluster started on this machine)."""
+    "ray" (each job a Ray actor on the cluster at ``ray_address``; None: Ray's "auto",
+    $RAY_ADDRESS or the cluster `ray start --head` started on this machine)."""
 
     data_dir: Path
     workers: int = 1

@@ -139,7 +139,12 @@ def test_two_jobs_on_two_nodes_one_cancelled_the_other_downloaded_and_evaluated(
         assert client.health()["workers"] == 3  # Ray nodes alive: the head and two
         too_big = submit(client, ITERATION, resources={"cpus": 4})
         short = submit(client, 4 * ITERATION, resources={"cpus": 1})
-        long = submit(client, 400 * ITERATION)
+        r = subprocess.run([sys.executable, "-m", "primo", "jobs", "submit", "--url", server.url, "--task", "heading",
+                            "--budget", str(400 * ITERATION), "--cpus", "1", "--json",
+                            *[a for k, v in EVERY_ITERATION.items() for a in ("--override", f"{k}={v}")]],
+                           capture_output=True, text=True, cwd=REPO, timeout=120)
+        assert r.returncode == 0, r.stderr
+        long = json.loads(r.stdout)
         assert short["resources"] == {"cpus": 1.0, "gpus": 0.0} == long["resources"]
         assert node_of(short) != node_of(long)  # one CPU each: one node each
         refused = finished(client, too_big)
@@ -173,12 +178,13 @@ def test_a_killed_service_follows_collects_and_resumes_its_jobs_on_restart(serve
     server = serve()
     with Client(server.url) as client:
         # short takes a node; the two halves share the other.
-        short = submit(client, 4 * ITERATION, resources={"cpus": 1})
+        short = submit(client, 10 * ITERATION, resources={"cpus": 1})
         node_of(short)
-        on = submit(client, 12 * ITERATION, resources={"cpus": 0.5})
-        lost = submit(client, 12 * ITERATION, resources={"cpus": 0.5})
-        for job in (short, on, lost):
+        on = submit(client, 14 * ITERATION, resources={"cpus": 0.5})
+        lost = submit(client, 14 * ITERATION, resources={"cpus": 0.5})
+        for job in (on, lost, short):
             wait_for(f"{job['id']} to ship a checkpoint", lambda job=job: progressed(client, job, ITERATION, True))
+        assert [client.job(j["id"])["status"] for j in (short, on, lost)] == ["running"] * 3
     server.kill()
     r = subprocess.run([sys.executable, "-m", "primo", "serve", "--data-dir", str(tmp_path / "data")],
                        capture_output=True, text=True, cwd=REPO, timeout=60)  # a local pool would rerun them

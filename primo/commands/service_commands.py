@@ -76,6 +76,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a preset setting, e.g. num_envs=8 (repeatable)")
     p.add_argument("--metadata", type=key_value, action="append", default=[], metavar="KEY=VALUE",
                    help="a label stored with the job, e.g. experiment=first (repeatable)")
+    p.add_argument("--cpus", type=float, help="CPU cores the job asks of its node (default the service's, 1)")
+    p.add_argument("--gpus", type=float, help="GPUs the job asks of its node (default the service's: 1 on cuda, "
+                                              "else 0); on a Ray cluster the job lands on a node that has them")
     p.add_argument("--idempotency-key", help="a key of your choice: resubmitting with it returns the same job")
     p.add_argument("--watch", action="store_true", help="then follow the job with a progress bar until it ends")
     p.add_argument("--json", action="store_true", help="print the job as JSON")
@@ -239,7 +242,9 @@ def run_submit(args) -> int:
     with _client(args) as client:
         job = client.submit(args.task, args.primitive_set, args.budget, mode=args.mode, seed=args.seed,
                             preset=args.preset, overrides=dict(args.override), metadata=dict(args.metadata),
-                            idempotency_key=args.idempotency_key)
+                            idempotency_key=args.idempotency_key,
+                            resources={k: v for k, v in (("cpus", args.cpus), ("gpus", args.gpus)) if v is not None}
+                            or None)
         if args.json:
             print(json.dumps(job))
         else:

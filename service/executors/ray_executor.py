@@ -53,7 +53,7 @@ NAMESPACE = "primo"
 TICK_S = 0.25
 CLAIM_EVERY_S = 0.5
 NODES_EVERY_S = 2.0
-CLOSE_WAIT_S = 10.0
+CLOSE_WAIT_S = 5.0
 CONNECT_TIMEOUT_S = 5.0
 log = logging.getLogger("primo.service")
 
@@ -287,6 +287,8 @@ class RayExecutor:
             impossible: dict[str, str] = {}
 
             def fits(row) -> bool:
+                if row["id"] in self._flights:
+                    return False  # followed: a lease that ran out during this tick is renewed at the next
                 if row["status"] == "cancelling":
                     return True  # a lost attempt of a job being cancelled: claim cancels it, starts nothing
                 r = job_resources(json.loads(row["request"]))
