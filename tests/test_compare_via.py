@@ -11,6 +11,7 @@ from conftest import REPO
 from service_helpers import TINY, Server
 
 from imitation.learning import comparison
+from primo.cli import main
 from service.client import Client
 
 
@@ -22,7 +23,7 @@ def primo(*args):
     return r
 
 
-def test_compare_via_a_service_trains_the_grid_as_jobs_and_submits_none_twice(tmp_path):
+def test_compare_via_a_service_trains_the_grid_as_jobs_and_submits_none_twice(tmp_path, capsys):
     out = tmp_path / "cmp"
     server = Server(tmp_path / "data", workers=2).start()
     try:
@@ -50,11 +51,12 @@ def test_compare_via_a_service_trains_the_grid_as_jobs_and_submits_none_twice(tm
             assert json.loads(r.stdout)["cells"][0]["per_seed"] == cell["per_seed"]  # the same runs, evaluated
             assert len(client.jobs()["items"]) == 2  # none submitted again
 
-        r = primo("compare", "--tasks", "heading", "--models", "mcp", "--characters", "humanoid", "--budget", "512",
-                  "--out", tmp_path / "pre", "--via", server.url)
-        assert r.returncode == 1 and "--via" in r.stderr and "does not pre-train" in r.stderr, r.stderr
-        r = primo("compare", "--tasks", "heading", "--sets", "scratch:humanoid", "--budget", "512", "--seeds", "0",
-                  "--out", tmp_path / "scratch", "--via", server.url)
-        assert r.returncode == 1 and "scratch:humanoid" in r.stderr and "without --via" in r.stderr, r.stderr
+        # Pre-training is refused, in process (the same main() as the command's).
+        assert main(["compare", "--tasks", "heading", "--models", "mcp", "--characters", "humanoid", "--budget",
+                     "512", "--out", str(tmp_path / "pre"), "--via", server.url]) == 1
+        assert "--via" in (err := capsys.readouterr().err) and "does not pre-train" in err, err
+        assert main(["compare", "--tasks", "heading", "--sets", "scratch:humanoid", "--budget", "512", "--seeds",
+                     "0", "--out", str(tmp_path / "scratch"), "--via", server.url]) == 1
+        assert "scratch:humanoid" in (err := capsys.readouterr().err) and "without --via" in err, err
     finally:
         server.stop()
