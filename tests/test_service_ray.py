@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
+from pathlib import Path
 
 import pytest
 from conftest import REPO
@@ -37,6 +40,7 @@ def cluster():
     """A Ray cluster on this machine: a head without CPUs (no job lands there) and two nodes of
     one CPU each; this process joins it as a driver to look the jobs' actors up."""
     from ray.cluster_utils import Cluster
+    scratch = set(Path(tempfile.gettempdir()).glob("primo-job_*"))
     store = 100 * 2 ** 20
     c = Cluster(initialize_head=True, head_node_args={
         "num_cpus": 0, "object_store_memory": store,
@@ -51,6 +55,9 @@ def cluster():
     finally:
         ray.shutdown()
         c.shutdown()
+        # Actors killed with their nodes leave their scratch folders (all nodes share this /tmp).
+        for left in set(Path(tempfile.gettempdir()).glob("primo-job_*")) - scratch:
+            shutil.rmtree(left, ignore_errors=True)
 
 
 @pytest.fixture
