@@ -199,6 +199,8 @@ class Job(BaseModel):
     eta_s: float | None = Field(description="estimated seconds to the budget")
     error: JobErrorInfo | None
     artifacts: list[str] = Field(description="names downloadable from /v1/jobs/{id}/artifacts/{name}")
+    last_event: int = Field(0, description="seq of the job's newest event: follow only what comes after with "
+                                           "/v1/jobs/{id}/events/stream?after=last_event")
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None

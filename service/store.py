@@ -75,6 +75,12 @@ END;
 """
 
 
+# A job's row as the API shows it: its columns and ``last_event``, the seq of its newest event (a
+# lookup in the events' primary key; not a column, since a finished job's row never changes).
+JOB_ROW = ("SELECT *, (SELECT COALESCE(MAX(seq), 0) FROM events WHERE events.job_id = jobs.id) AS last_event "
+           "FROM jobs")
+
+
 class QueueFull(Exception):
     """The queue holds max_queued jobs already."""
 
@@ -183,7 +189,7 @@ class JobStore:
                 if known is not None:
                     if known["request_hash"] != request_hash:
                         raise IdempotencyConflict(idempotency_key)
-                    return conn.execute("SELECT * FROM jobs WHERE id = ?", (known["job_id"],)).fetchone(), False
+                    return conn.execute(JOB_ROW + " WHERE id = ?", (known["job_id"],)).fetchone(), False
             if "primitive_set" in request and conn.execute("SELECT 1 FROM primitive_sets WHERE id = ?",
                                                            (request["primitive_set"],)).fetchone() is None:
                 raise NotFound(request["primitive_set"])  # deleted since the request was validated
@@ -192,10 +198,10 @@ class JobStore:
                 if queued >= max_queued:
                     raise QueueFull()
             job_id = new_job_id()
-            row = conn.execute("INSERT INTO jobs (id, status, request, created_at, updated_at) "
-                               "VALUES (?, 'queued', ?, ?, ?) RETURNING *",
-                               (job_id, json.dumps(request), now, now)).fetchone()
+            conn.execute("INSERT INTO jobs (id, status, request, created_at, updated_at) VALUES (?, 'queued', ?, ?, ?)",
+                         (job_id, json.dumps(request), now, now))
             self._add_event(conn, job_id, "queued", {}, now)
+            row = conn.execute(JOB_ROW + " WHERE id = ?", (job_id,)).fetchone()
             if idempotency_key is not None:
                 conn.execute("INSERT INTO idempotency (key, request_hash, job_id, created_at) VALUES (?, ?, ?, ?)",
                              (idempotency_key, request_hash, job_id, now))
@@ -224,15 +230,15 @@ class JobStore:
 
     def get_job(self, job_id: str) -> sqlite3.Row | None:
         with self.connect() as conn:
-            return conn.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            return conn.execute(JOB_ROW + " WHERE id = ?", (job_id,)).fetchone()
 
     def list_jobs(self, status: str | None = None, after_seq: int = 0, limit: int = 50) -> list[sqlite3.Row]:
         """Jobs in submission order after ``after_seq`` (the cursor), optionally of one status."""
         with self.connect() as conn:
             if status is None:
-                return conn.execute("SELECT * FROM jobs WHERE seq > ? ORDER BY seq LIMIT ?",
+                return conn.execute(JOB_ROW + " WHERE seq > ? ORDER BY seq LIMIT ?",
                                     (after_seq, limit)).fetchall()
-            return conn.execute("SELECT * FROM jobs WHERE status = ? AND seq > ? ORDER BY seq LIMIT ?",
+            return conn.execute(JOB_ROW + " WHERE status = ? AND seq > ? ORDER BY seq LIMIT ?",
                                 (status, after_seq, limit)).fetchall()
 
     def count(self, status: str) -> int:
@@ -257,7 +263,7 @@ class JobStore:
                 conn.execute("UPDATE jobs SET status = 'cancelling', updated_at = ? "
                              "WHERE id = ? AND status = 'running'", (now, job_id))
                 self._add_event(conn, job_id, "cancelling", {}, now)
-            return conn.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            return conn.execute(JOB_ROW + " WHERE id = ?", (job_id,)).fetchone()
 
     @staticmethod
     def _samples(conn: sqlite3.Connection, job_id: str) -> int:

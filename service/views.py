@@ -47,7 +47,7 @@ def job_view(row, jobs_dir: Path) -> Job:
     error = JobErrorInfo(code=row["error_code"], message=row["error_message"] or "") if row["error_code"] else None
     return Job(id=row["id"], status=row["status"], **request, attempt=row["attempt"], samples=row["samples"],
                reward=row["reward"], episode_length=row["episode_length"], samples_per_s=row["samples_per_s"],
-               eta_s=row["eta_s"], error=error,
+               eta_s=row["eta_s"], error=error, last_event=row["last_event"],
                artifacts=[n for n in DOWNLOADS if download_path(jobs_dir, row, n) is not None],
                created_at=timestamp(row["created_at"]), started_at=timestamp(row["started_at"]),
                finished_at=timestamp(row["finished_at"]), updated_at=timestamp(row["updated_at"]))

@@ -352,6 +352,7 @@ def test_a_full_queue_answers_429_with_retry_after(service):
 def test_the_event_stream_honours_last_event_id_and_ends_with_the_job(service):
     client, set_id, data = service
     job = submit(client, set_id)
+    assert job["last_event"] == 1  # its "queued" event
     store = JobStore(data / "jobs.sqlite3")
     claimed = store.claim("w", 1, 60, 3)
     store.progress(job["id"], "w", 60, {"samples": 256, "reward": 0.5, "eta_s": 3.0}, {"samples": 256})
@@ -373,6 +374,8 @@ def test_the_event_stream_honours_last_event_id_and_ends_with_the_job(service):
     shown = client.get(f"/v1/jobs/{job['id']}").json()
     assert shown["status"] == "succeeded" and shown["samples"] == 1000 and shown["reward"] == 0.6
     assert shown["eta_s"] == 0 and shown["attempt"] == 1 and shown["error"] is None
+    assert shown["last_event"] == 4  # the newest seq, in the job and in its list
+    assert client.get("/v1/jobs").json()["items"][0]["last_event"] == 4
 
 
 # --- the store -------------------------------------------------------------------------

@@ -150,8 +150,10 @@ async function sets(fresh = false) {
 
 // Follow a job's event stream from after seq `after`: onEvent(event) for each, in order, until
 // its terminal event (then onEnd()). Read with fetch, since EventSource cannot send the key; a
-// dropped connection is resumed with Last-Event-ID. Returns a function that stops it.
-function follow(jobId, onEvent, onEnd = () => {}, after = 0) {
+// dropped connection is resumed with Last-Event-ID. The server ends a stream without a terminal
+// event only for a job that ended (or went) before its newest event `after`: with `endOnClose`
+// that calls onEnd() instead of reconnecting. Returns a function that stops it.
+function follow(jobId, onEvent, onEnd = () => {}, after = 0, endOnClose = false) {
   const control = new AbortController();
   let last = after;
   (async () => {
@@ -164,6 +166,10 @@ function follow(jobId, onEvent, onEnd = () => {}, after = 0) {
         let buffer = "";
         for (;;) {
           const {value, done} = await reader.read();
+          if (done && endOnClose) {
+            onEnd();
+            return;
+          }
           if (done) break;
           buffer += value.replace(/\r\n?/g, "\n");
           let end;
@@ -376,6 +382,7 @@ async function jobsView(main, params) {
     for (const [id, entry] of rows) {
       if (streams.size >= LIVE_STREAMS) break;
       if (TERMINAL.includes(entry.job.status) || streams.has(id)) continue;
+      // From the job's newest event on: the list shows where a job stands, not its history.
       streams.set(id, follow(id, (event) => {
         if (event.type === "progress") {
           entry.job = withProgress(entry.job, event.data);
@@ -386,7 +393,7 @@ async function jobsView(main, params) {
       }, () => {
         streams.delete(id);
         refresh(id).then(stream);
-      }));
+      }, entry.job.last_event, true));
     }
   };
   stream();
