@@ -32,7 +32,10 @@ except ImportError:  # the extra is not installed: the cluster tests skip
 
 ITERATION = TINY["num_envs"] * TINY["steps_per_env"]  # 256 environment steps
 EVERY_ITERATION = {**TINY, "checkpoint_every": ITERATION}  # a checkpoint shipped after every iteration
-TIMEOUT_S = 120.0
+# A bound on each wait, not a speed figure: a resumed attempt (a fresh actor process on another
+# node, torch and MuJoCo imported, the rest of the job) took over 120 s on 2 cores beside three
+# other CPU-bound processes; it passes in about 30 s on a quiet machine.
+TIMEOUT_S = 300.0
 
 
 @pytest.fixture(scope="module")
