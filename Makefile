@@ -73,8 +73,8 @@ demo: install
 	$(PRIMO) render $(OUT)/trex_walk.npz --out $(OUT)/trex_walk.png
 	$(PY) examples/heading_job.py --out $(OUT)
 
-# The suite in TEST_WORKERS processes (pytest-xdist), one test file at a time each: 6.5 min on
-# 2 cores against 11.5 min in one process. TEST_WORKERS=0 runs it in this process.
+# The suite in TEST_WORKERS processes (pytest-xdist), one test file at a time each: 4.5-6.5 min
+# on 2 cores against 11.5 min in one process. TEST_WORKERS=0 runs it in this process.
 TEST_WORKERS ?= 2
 test: install
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
