@@ -24,11 +24,10 @@ import time
 import traceback
 from pathlib import Path
 
-from imitation.learning.run_folder import RunFolder
-
 from ..config import Settings
 from ..errors import describe, is_transient, job_failure
 from ..store import JobStore
+from . import training
 
 LEASE_S = 10.0
 HEARTBEAT_S = 2.0
@@ -41,7 +40,6 @@ MAX_LOST = 3
 WRITE_RETRIES = 5
 RETRY_FIRST_S = 2.0
 RETRY_MAX_S = 60.0
-FIGURES = ("samples", "reward", "episode_length", "samples_per_s", "eta_s")
 log = logging.getLogger("primo.service")
 
 
@@ -161,12 +159,6 @@ def worker_main(db_path: str, jobs_dir: str, parent_pid: int, stop, threads: int
             log.exception("worker %s: job %s ended abnormally", owner, job["id"])
 
 
-def _finite(value):
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return value if math.isfinite(value) else None
-    return None
-
-
 def _record(stop, what: str, write, *args, **kwargs):
     """``write(*args, **kwargs)`` (a store write), retried with backoff while the store cannot be
     written, until it succeeds or ``stop`` is set (then None: the job's lease expires and the next
@@ -206,8 +198,7 @@ def run_job(store: JobStore, trainer, job, owner: str, jobs_dir: Path, stop, bac
 
     def on_iteration(row: dict) -> bool:
         nonlocal last_event
-        figures = {k: _finite(row.get(k)) for k in FIGURES}
-        figures["samples"] = int(row.get("samples") or 0)
+        figures = training.iteration_figures(row)
         event = None
         if time.monotonic() - last_event >= PROGRESS_EVENT_S:
             event = {**figures, "iteration": row.get("iteration"), "budget": row.get("budget")}
@@ -244,12 +235,7 @@ def run_job(store: JobStore, trainer, job, owner: str, jobs_dir: Path, stop, bac
             if primitive_set is None:
                 error = ("invalid_request", f"primitive_set: {request['primitive_set']!r} is no longer registered")
             else:
-                result = trainer.train_transfer(
-                    request["task"], primitive_set["path"], out, mode=request["mode"], budget=request["budget"],
-                    seed=request["seed"], preset=request["preset"], overrides=request["overrides"] or None,
-                    start=request.get("start", "default"),  # jobs queued before start existed
-                    resume=RunFolder(out).checkpoint.exists(), progress=False, on_iteration=on_iteration,
-                    backend=backend, device=device)
+                result = training.train(trainer, request, primitive_set["path"], out, on_iteration, backend, device)
             break
         except Exception as e:
             if isinstance(e, trainer.FieldError) or not is_transient(e):
@@ -277,7 +263,7 @@ def run_job(store: JobStore, trainer, job, owner: str, jobs_dir: Path, stop, bac
         _record(stop, f"job {job_id}: recording its failure", store.finish, job_id, owner, "failed",
                 {"code": error[0], "message": error[1]}, error=error)
     elif not result.get("stopped"):
-        final = {k: _finite(result.get(k)) for k in ("samples", "reward", "episode_length")}
+        final = training.final_figures(result)
         _record(stop, f"job {job_id}: recording its success", store.finish, job_id, owner, "succeeded", final,
                 result=final)
     elif not lost.is_set():

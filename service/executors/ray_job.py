@@ -16,7 +16,6 @@ name the actor class, and only the actor's process trains.
 """
 from __future__ import annotations
 
-import math
 import shutil
 import tempfile
 import threading
@@ -27,19 +26,13 @@ from imitation.learning import run_folder as names
 from imitation.learning.run_folder import RunFolder
 
 from ..errors import job_failure
+from . import training
 
 # The run folder's files that travel to the service while the job runs, and at its end. The
 # gating artifact's files are relative to the run folder (gating/...), like DOWNLOADS' paths.
 RUN_FILES = (names.CHECKPOINT, names.METRICS, names.LEARNING_CURVE)
 ARTIFACT_FILES = tuple(f"{names.GATING}/{n}" for n in (names.GATING_WEIGHTS, names.GATING_MANIFEST,
                                                        names.GATING_PRIMITIVES))
-FIGURES = ("samples", "reward", "episode_length", "samples_per_s", "eta_s", "iteration", "budget")
-
-
-def _finite(value):
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return value if math.isfinite(value) else None
-    return None
 
 
 class JobAttempt:
@@ -118,8 +111,8 @@ class JobAttempt:
         # Called before this iteration's checkpoint is written: what changed on disk is the last
         # iteration's checkpoint (written after the metrics it is consistent with).
         self._ship(RUN_FILES)
-        figures = {k: _finite(row.get(k)) for k in FIGURES}
-        figures["samples"] = int(row.get("samples") or 0)
+        # With the iteration and budget: the service makes its progress events of these.
+        figures = {**training.iteration_figures(row), "iteration": row.get("iteration"), "budget": row.get("budget")}
         with self._lock:
             self._figures = figures
         return False  # a cancel kills the actor; nothing to stop cooperatively
@@ -129,16 +122,11 @@ class JobAttempt:
 
         from imitation.learning import transfer as trainer
         torch.set_num_threads(self.threads)
-        r = self.request
         try:
-            result = trainer.train_transfer(
-                r["task"], folder, self.run.path, mode=r["mode"], budget=r["budget"], seed=r["seed"],
-                preset=r["preset"], overrides=r["overrides"] or None, start=r.get("start", "default"),
-                resume=self.run.checkpoint.exists(), progress=False, on_iteration=self._on_iteration,
-                backend=self.backend, device=self.device)
+            result = training.train(trainer, self.request, folder, self.run.path, self._on_iteration, self.backend,
+                                    self.device)
             self._ship(RUN_FILES + ARTIFACT_FILES)
-            outcome = {"status": "succeeded",
-                       "result": {k: _finite(result.get(k)) for k in ("samples", "reward", "episode_length")}}
+            outcome = {"status": "succeeded", "result": training.final_figures(result)}
         except Exception as e:  # the outcome is the job's: the service records it
             code, message = job_failure(e, trainer.FieldError)
             if code == "internal_error":
