@@ -27,10 +27,9 @@ from imitation.learning import run_folder as names
 from imitation.learning.run_folder import RunFolder
 from primo.files import atomic_write_text
 
-from .client import Client, ServiceError
+from .client import TERMINAL, Client, ServiceError
 
 WAIT_S = 2.0
-TERMINAL = ("succeeded", "failed", "cancelled")
 
 
 def idempotency_key(request: comparison.Request, set_id: str, folder: Path) -> str:
