@@ -34,8 +34,8 @@ from .executors import create_executor, resources_of
 from .executors.local import process_alive
 from .guard import RequestGuard
 from .lock import DataDirLock
-from .models import (OVERRIDABLE, ErrorResponse, EventList, Health, Job, JobCreate, JobList, JobStatus, LearningCurve,
-                     PrimitiveSet, PrimitiveSetList, TaskInfo, TaskList)
+from .models import (OVERRIDABLE, ErrorResponse, EventList, EventType, Health, Job, JobCreate, JobList, JobStatus,
+                     LearningCurve, PrimitiveSet, PrimitiveSetList, TaskInfo, TaskList)
 from .store import AlreadyFinished, IdempotencyConflict, JobActive, JobStore, NotFound, QueueFull, SetInUse
 from .views import DOWNLOADS, download_path, event_view, job_view, primitive_set_summary, primitive_set_view
 
@@ -293,10 +293,13 @@ def create_app(settings: Settings, lock: DataDirLock | None = None) -> FastAPI:
 
     @v1.get("/jobs/{job_id}/events", response_model=EventList, responses=ERRORS, tags=["events"])
     def list_events(job_id: str, after: Annotated[int, Query(ge=0, le=INT64_MAX)] = 0,
-                    limit: Annotated[int, Query(ge=1, le=1000)] = 100) -> EventList:
-        """The job's events with seq > ``after``, in order."""
+                    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+                    type: Annotated[list[EventType] | None, Query(
+                        description="only events of these types (repeatable: ?type=started&type=failed)")] = None,
+                    ) -> EventList:
+        """The job's events with seq > ``after``, in order (of ``type`` only, when given)."""
         job_row(job_id)
-        rows = store.events(job_id, after, limit)
+        rows = store.events(job_id, after, limit, sorted(set(type)) if type else None)
         return EventList(items=[event_view(r) for r in rows], next_cursor=str(rows[-1]["seq"]) if rows else None)
 
     @v1.get("/jobs/{job_id}/events/stream", tags=["events"], response_class=StreamingResponse,

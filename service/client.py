@@ -138,9 +138,10 @@ class Client:
         """Delete a finished job with its files (a queued or running one: ServiceError 409)."""
         self._request("DELETE", f"/v1/jobs/{_segment(job_id)}")
 
-    def events(self, job_id: str, after: int = 0, limit: int = 100) -> list[dict]:
-        return self._request("GET", f"/v1/jobs/{_segment(job_id)}/events",
-                             params={"after": after, "limit": limit}).json()["items"]
+    def events(self, job_id: str, after: int = 0, limit: int = 100, types: list[str] | None = None) -> list[dict]:
+        """The job's events with seq > ``after`` (at most ``limit``; of ``types`` only, when given)."""
+        params = {"after": after, "limit": limit, **({"type": list(types)} if types else {})}
+        return self._request("GET", f"/v1/jobs/{_segment(job_id)}/events", params=params).json()["items"]
 
     def follow(self, job_id: str, after: int = 0, reconnect_for_s: float = 120.0) -> Iterator[dict]:
         """The job's events after seq ``after``, live, until its terminal event. A dropped

@@ -212,14 +212,18 @@ class JobList(BaseModel):
     next_cursor: str | None = Field(description="pass as ?cursor= for the next page; null on the last page")
 
 
+#: The kinds of a job's events (``Event.type``; ``GET /v1/jobs/{id}/events?type=``).
+EventType = Literal["queued", "started", "progress", "retrying", "cancelling", "requeued", "succeeded", "failed",
+                    "cancelled"]
+
+
 class Event(BaseModel):
     """One entry of a job's history; ``seq`` increases by one per event of the job (the SSE id)."""
 
     seq: int
     job_id: str
-    type: Literal["queued", "started", "progress", "retrying", "cancelling", "requeued", "succeeded", "failed",
-                  "cancelled"] = Field(description="retrying: a write failed for a moment (data: error, retry, "
-                                                   "delay_s); the job goes on from its last checkpoint")
+    type: EventType = Field(description="retrying: a write failed for a moment (data: error, retry, delay_s); the "
+                                        "job goes on from its last checkpoint")
     data: dict[str, Any]
     created_at: datetime
 

@@ -165,10 +165,16 @@ class JobStore:
                      (job_id, seq, type_, json.dumps(data), now))
         return seq
 
-    def events(self, job_id: str, after: int = 0, limit: int = 100) -> list[sqlite3.Row]:
+    def events(self, job_id: str, after: int = 0, limit: int = 100,
+               types: list[str] | None = None) -> list[sqlite3.Row]:
+        """The job's events with seq > ``after`` in order, at most ``limit``; of ``types`` only
+        when given (e.g. a long job's history without its thousands of progress events)."""
+        where, args = "job_id = ? AND seq > ?", [job_id, after]
+        if types:
+            where += f" AND type IN ({', '.join('?' * len(types))})"
+            args += list(types)
         with self.connect() as conn:
-            return conn.execute("SELECT * FROM events WHERE job_id = ? AND seq > ? ORDER BY seq LIMIT ?",
-                                (job_id, after, limit)).fetchall()
+            return conn.execute(f"SELECT * FROM events WHERE {where} ORDER BY seq LIMIT ?", (*args, limit)).fetchall()
 
     # --- the API's side ------------------------------------------------------------------
 

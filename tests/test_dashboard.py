@@ -124,6 +124,16 @@ def test_submit_a_job_watch_it_succeed_with_its_curve_and_download_its_artifact(
         assert types[:2] == ["queued", "started"] and types[-1] == "succeeded" and "progress" in types
         expect(page.locator("#attempts tbody tr")).to_have_count(1)
         expect(page.locator('dd[data-key="progress"]')).to_contain_text("768 / 768")
+        # Opened afresh, the page loads the history without its progress events (the curve and
+        # the summary hold their figures) and follows nothing more for a finished job.
+        page.reload()
+        expect(page.locator('#events tr[data-type="succeeded"]')).to_have_count(1)
+        assert page.locator("#events tbody tr").evaluate_all("rows => rows.map(r => r.dataset.type)") == [
+            "queued", "started", "succeeded"]
+        expect(page.locator("#attempts tbody tr")).to_have_count(1)
+        expect(page.locator('dd[data-key="progress"]')).to_contain_text("768 / 768")
+        page.wait_for_function(f"() => (document.querySelector('{reward}').getAttribute('d').match(/[ML]/g) || [])"
+                               ".length === 3")
 
         with page.expect_download() as download:
             page.click('[data-artifact="gating.safetensors"]')

@@ -332,6 +332,14 @@ def test_pagination_and_status_filter(service):
     events = client.get(f"/v1/jobs/{ids[1]}/events", params={"after": 1}).json()
     assert [e["type"] for e in events["items"]] == ["cancelled"] and events["next_cursor"] == "2"
     assert client.get(f"/v1/jobs/{ids[1]}/events", params={"after": 2}).json() == {"items": [], "next_cursor": None}
+    # A type filter (repeatable) keeps the order and the cursors of the events it passes.
+    only = client.get(f"/v1/jobs/{ids[1]}/events", params={"type": "cancelled"}).json()
+    assert [(e["seq"], e["type"]) for e in only["items"]] == [(2, "cancelled")] and only["next_cursor"] == "2"
+    both = client.get(f"/v1/jobs/{ids[1]}/events", params=[("type", "cancelled"), ("type", "queued")]).json()
+    assert [e["type"] for e in both["items"]] == ["queued", "cancelled"]
+    assert client.get(f"/v1/jobs/{ids[0]}/events", params={"type": "cancelled"}).json()["items"] == []
+    bad = client.get(f"/v1/jobs/{ids[1]}/events", params={"type": "finished"})
+    assert bad.status_code == 422 and bad.json()["error"]["field"] == "type.0"  # the list's element
 
 
 def test_a_full_queue_answers_429_with_retry_after(service):

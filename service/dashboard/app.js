@@ -4,6 +4,9 @@
 "use strict";
 
 const TERMINAL = ["succeeded", "failed", "cancelled"];
+// A job page lists every event but progress from the API, a page of EVENT_PAGE at a time.
+const HISTORY_TYPES = ["queued", "started", "retrying", "cancelling", "requeued", ...TERMINAL];
+const EVENT_PAGE = 1000;
 const STATUSES = ["queued", "running", "cancelling", ...TERMINAL];
 const PAGE_SIZE = 20;
 // Chromium opens at most 6 HTTP/1.1 connections per server: the jobs list follows this many
@@ -519,13 +522,42 @@ async function jobView(main, id) {
   await loadCurve();
   if (!shown()) return;
 
-  const stop = follow(job.id, (event) => {
+  const addEvent = (event) => {
     log.append(el("tr", {"data-type": event.type}, el("td", {}, event.seq), el("td", {}, when(event.created_at)),
                   el("td", {}, event.type), el("td", {}, el("code", {}, JSON.stringify(event.data)))));
     if (event.type === "started") {
       attempts.append(el("tr", {}, el("td", {}, event.data.attempt), el("td", {}, when(event.created_at)),
                          el("td", {}, event.data.samples)));
     }
+  };
+  // The history without its progress events (a long job has thousands; the curve holds their
+  // figures), then the stream from the newest event on: nothing is replayed.
+  let after = job.last_event || 0;
+  let ended = false;
+  try {
+    for (let cursor = 0; ;) {
+      const query = new URLSearchParams({after: cursor, limit: EVENT_PAGE});
+      for (const type of HISTORY_TYPES) query.append("type", type);
+      const page = await api(`/v1/jobs/${enc(job.id)}/events?${query}`);
+      if (!shown()) return;
+      for (const event of page.items) {
+        addEvent(event);
+        after = Math.max(after, event.seq);
+        ended = ended || TERMINAL.includes(event.type);
+      }
+      if (page.items.length < EVENT_PAGE) break;
+      cursor = Number(page.next_cursor);
+    }
+  } catch (e) {
+    return;  // 401: the key prompt is up; 404: the job went
+  }
+  if (ended) {
+    await reread();
+    return;
+  }
+
+  const stop = follow(job.id, (event) => {
+    addEvent(event);
     if (event.type === "progress") {
       job = withProgress(job, event.data);
       renderJob();
@@ -538,7 +570,7 @@ async function jobView(main, id) {
   }, async () => {
     await reread();
     await loadCurve();
-  });
+  }, after);
   onLeave(stop);
 }
 
