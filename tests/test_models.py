@@ -233,6 +233,23 @@ def test_finetune_transfer_starts_as_the_pretrained_network(pretrained):
     assert e.value.field == "mode"
 
 
+@pytest.mark.parametrize("pretrained", ["finetune"], indirect=True)
+def test_a_grid_trains_a_finetune_set_whole_once_whatever_its_modes(pretrained, tmp_path):
+    """Finetune has no frozen part: in a comparison of both modes (Figure 8's) its one run per
+    seed trains it whole, as Scratch's does, where a gating run would be refused."""
+    from imitation.learning.comparison import grid
+    _, out, _ = pretrained
+    runs = grid(["heading"], [str(out / "primitives"), "scratch:humanoid"], [0, 1], 128, tmp_path,
+                modes=("gating", "gating+primitives"))
+    finetune = [(r.mode, path.relative_to(tmp_path).as_posix()) for r, path in runs
+                if not r.primitive_set.startswith("scratch:")]
+    assert finetune == [("gating+primitives", f"heading_humanoid/{out.name}/seed_0"),   # a run's set: its run's name
+                        ("gating+primitives", f"heading_humanoid/{out.name}/seed_1")]
+    for request, _ in runs:   # each a request the transfer trainer takes
+        if not request.primitive_set.startswith("scratch:"):
+            validate_request(request.task, request.primitive_set, request.mode, request.budget)
+
+
 def test_latent_pretraining_resumes_exactly(tmp_path):
     """The reparameterisation noise comes from the loop's checkpointed generator: a run stopped
     and resumed ends bit-identical to one that was not."""

@@ -247,21 +247,25 @@ def grid(tasks: list[str], sets: list[str], seeds: list[int], budget: int, out: 
          overrides: dict | None = None) -> list[tuple[Request, Path]]:
     """The runs of a comparison: every task over every set of a character the task is defined
     for (the others are Table 2's "-"), every mode and seed, each in its folder
-    ``out/TASK_CHARACTER/SET[_MODE]/seed_S``. A task or set that is unknown, or a grid with no
-    run, is a ValueError naming it."""
+    ``out/TASK_CHARACTER/SET[_MODE]/seed_S``; Scratch and a set trained whole in transfer
+    (``WHOLE_MODELS``: Finetune) have one mode, once (``SET/seed_S``). A task or set that is
+    unknown, or a grid with no run, is a ValueError naming it."""
     from imitation.envs import tasks as registry
-    from .primitive_set import read_manifest, resolve
+    from .primitive_set import WHOLE_MODELS, model_of, read_manifest, resolve
     known = registry.names(transfer=True)
-    characters = {}
+    characters, only_mode = {}, {}
     for s in sets:
         scratch = scratch_character(s)
         if scratch is not None:
             if scratch not in registry.characters():
                 raise ValueError(f"{s}: unknown character {scratch!r}; known: {', '.join(registry.characters())}")
-            characters[s] = (scratch, "scratch")
+            characters[s], only_mode[s] = (scratch, "scratch"), "gating"   # Scratch's request mode: unused
             continue
         folder = resolve(s)
-        characters[s] = (read_manifest(folder)["character"], set_label(folder, folder.name))
+        manifest = read_manifest(folder)
+        characters[s] = (manifest["character"], set_label(folder, folder.name))
+        if model_of(manifest)[0] in WHOLE_MODELS:
+            only_mode[s] = "gating+primitives"
     labels = [label for _, label in characters.values()]
     if len(set(zip(labels, [c for c, _ in characters.values()]))) < len(labels):
         raise ValueError(f"sets with one name ({', '.join(labels)}): each set needs its own folder name")
@@ -273,8 +277,8 @@ def grid(tasks: list[str], sets: list[str], seeds: list[int], budget: int, out: 
             character, label = characters[s]
             if character not in registry.get(task).characters:
                 continue
-            for mode in (("gating",) if scratch_character(s) else modes):   # Scratch trains whole, once
-                name = label if mode == "gating" else f"{label}_{mode.replace('+', '_')}"
+            for mode in ((only_mode[s],) if s in only_mode else modes):   # trained whole: once
+                name = label if mode == "gating" or s in only_mode else f"{label}_{mode.replace('+', '_')}"
                 for seed in seeds:
                     request = Request(task, s, seed, budget, mode, start, preset, dict(overrides or {}))
                     runs.append((request, out / f"{task}_{character}" / name / f"seed_{seed}"))

@@ -34,6 +34,9 @@ WEIGHTS, MANIFEST, PRETRAIN_GATING = "primitives.safetensors", "manifest.json", 
 BUNDLED = Path(__file__).resolve().parent.parent / "primitive_sets"
 #: The models that pre-train a primitive set (``policies``' names).
 MODELS = ("mcp", "moe", "latent", "finetune", "hierarchical", "option_critic")
+#: The models a transfer task trains whole (section E.3's Finetune: no frozen part), so their one
+#: transfer mode is gating+primitives.
+WHOLE_MODELS = ("finetune",)
 
 
 def model_of(manifest: dict) -> tuple[str, dict]:
