@@ -120,10 +120,8 @@ t=$(( $(left) - EXPORT_S ))
 if [ "$t" -gt 60 ]; then
   step pretrain "$t" "$out/pretrain.txt" "$PY" -m primo "${args[@]}" "${resume[@]}" --budget 1G
   # Export the set at the samples reached (--resume with that budget trains nothing more).
-  samples=$(tail -n 1 "$run/metrics.csv" 2>/dev/null | "$PY" -c "
-import csv, sys
-rows = list(csv.reader(open('$run/metrics.csv')))
-print(rows[-1][rows[0].index('samples')] if len(rows) > 1 else '')" 2>/dev/null)
+  samples=$("$PY" -c "import csv, sys; rows = list(csv.DictReader(open(sys.argv[1]))); print(rows[-1]['samples'])" \
+      "$run/metrics.csv" 2>/dev/null)
   if [ -n "$samples" ]; then
     step export "$EXPORT_S" "$out/export.txt" "$PY" -m primo "${args[@]}" --resume --budget "$samples"
   fi

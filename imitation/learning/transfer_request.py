@@ -98,9 +98,9 @@ def validate_request(task: str, primitive_set: str | Path, mode: str = "gating",
     if manifest["character"] not in characters:
         raise FieldError("primitive_set", f"the set is for the {manifest['character']}; task {task!r} is for "
                                           f"{', '.join(characters)}")
-    if psets.model_of(manifest)[0] in psets.WHOLE_MODELS and mode != "gating+primitives":
-        raise FieldError("mode", f"a {psets.model_of(manifest)[0]} set is trained whole on the transfer task: mode "
-                                 "must be gating+primitives")
+    model = psets.model_of(manifest)[0]
+    if model in psets.WHOLE_MODELS and mode != "gating+primitives":
+        raise FieldError("mode", f"a {model} set is trained whole on the transfer task: mode must be gating+primitives")
     transfer_config(preset, overrides, budget, seed, manifest)
     starts = tasks.get(task).starts
     if start not in starts:
