@@ -15,6 +15,7 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 from stable_baselines3 import PPO
+from stable_baselines3.common.logger import HumanOutputFormat, Logger
 from stable_baselines3.common.vec_env import VecEnv
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -74,6 +75,8 @@ def main(argv=None) -> PPO:
                               seed=args.seed)
     model = PPO("MultiInputPolicy", GymnasiumVecEnvForSB3(envs), n_steps=64, batch_size=256, gamma=0.95,
                 seed=args.seed, verbose=1)
+    # SB3's default logger makes an (empty) SB3-<date> folder in the temp dir on every run: print only.
+    model.set_logger(Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)]))
     model.learn(total_timesteps=args.timesteps)
     return model
 
