@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from types import ModuleType
 
@@ -17,6 +18,27 @@ COMMAND_MODULES = ("motion_commands", "retarget_commands", "render_commands", "t
 # The service's commands parse without the other modules: `primo serve`'s process (the API) then
 # imports neither MuJoCo nor torch (their parsers' choices and defaults come from motion/).
 LIGHT_COMMANDS = {"serve": "service_commands", "jobs": "service_commands"}
+# Commands that train: SIGINT and SIGTERM stop them at an iteration's end with the checkpoint written.
+TRAINING_COMMANDS = ("pretrain", "transfer", "compare")
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised as an interrupt so that training writes its checkpoint as on Ctrl-C."""
+
+
+def _terminated(signum, frame):
+    raise Terminated
+
+
+def stop_on_signals() -> None:
+    """Make SIGINT and SIGTERM interrupt a training command.
+
+    A command started in the background of a non-interactive shell (``primo pretrain ... &`` in a
+    script) inherits an ignored SIGINT, so ``kill -INT`` would do nothing; batch schedulers (SLURM,
+    Kubernetes, ``timeout``) stop a job with SIGTERM, which would kill it without a checkpoint.
+    """
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _terminated)
 
 
 def command_modules(argv: list[str] | None = None) -> list[ModuleType]:
@@ -39,9 +61,12 @@ def build_parser(modules: list[ModuleType] | None = None) -> argparse.ArgumentPa
 
 
 def main(argv: list[str] | None = None) -> int:
+    from_process = argv is None  # the process's own command line: signal handlers are ours to set
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser(command_modules(argv))
     args = parser.parse_args(argv)
+    if from_process and args.command in TRAINING_COMMANDS:
+        stop_on_signals()
     try:
         return int(args.run(args) or 0)
     except (ValueError, KeyError, OSError, FloatingPointError) as e:  # MotionFormatError is a ValueError
@@ -50,6 +75,9 @@ def main(argv: list[str] | None = None) -> int:
             msg = f"{e.filename}: {e.strerror or msg}"
         print(f"primo {args.command}: error: {msg}", file=sys.stderr)
         return 1
+    except Terminated:
+        print(f"primo {args.command}: terminated (SIGTERM)", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print(f"primo {args.command}: interrupted", file=sys.stderr)
         return 130

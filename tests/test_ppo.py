@@ -5,8 +5,10 @@ import csv
 import dataclasses
 import json
 import platform
+import signal
 import subprocess
 import sys
+import time
 
 import mujoco
 import pytest
@@ -348,3 +350,35 @@ def test_resuming_a_run_whose_metrics_have_other_columns(tmp_path):
     assert [int(r["samples"]) for r in rows] == [64, 128]
     assert rows[0]["r_old_term"] and not rows[1]["r_old_term"] and rows[1]["r_forward"] and not rows[0]["r_forward"]
     assert (out / "learning_curve.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("signum, rc, said", [(signal.SIGINT, 130, "interrupted"),
+                                              (signal.SIGTERM, 143, "terminated (SIGTERM)")])
+def test_a_background_pretrain_stops_on_sigint_or_sigterm_with_its_checkpoint(tmp_path, signum, rc, said):
+    """`primo pretrain ... &` in a script inherits an ignored SIGINT, and schedulers stop jobs with
+    SIGTERM: either stops the run at an iteration's end with the checkpoint written, and it resumes."""
+    preset = tmp_path / "tiny.toml"
+    preset.write_text("num_envs = 4\nsteps_per_env = 16\nminibatch = 32\nepochs = 1\ncheckpoint_every = 64\n")
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "primo", "pretrain", "--character", "humanoid", "--clips", *map(str, CLIPS),
+           "--preset", str(preset), "--out", str(out), "--no-progress"]
+    ignore_sigint = lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a shell's background job
+    proc = subprocess.Popen([*cmd, "--budget", "1G"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, preexec_fn=ignore_sigint)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "checkpoint.safetensors").exists():
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.poll() else "slow"
+            time.sleep(0.2)
+        proc.send_signal(signum)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == rc, stderr
+    assert stderr.strip() == f"primo pretrain: {said}"
+    samples = int(list(csv.DictReader(open(out / "metrics.csv")))[-1]["samples"])
+    assert samples >= 64 and samples % 64 == 0  # an iteration's end
+    r = subprocess.run([*cmd, "--budget", str(samples + 64), "--resume", "--json"], cwd=REPO, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["samples"] == samples + 64
