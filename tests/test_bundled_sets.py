@@ -36,7 +36,7 @@ def test_every_bundled_set_states_the_terms_of_its_weights(name):
     assert ("CC BY-NC 4.0" in manifest["licence"]) == ("bandai" in files), manifest["licence"]
 
 
-@pytest.mark.parametrize("name", ["humanoid", "biped", "trex", "ant"])
+@pytest.mark.parametrize("name", sorted(bundled_sets()))
 def test_bundled_set_was_trained_under_the_locked_mujoco_and_torch(name):
     """The lock installs the MuJoCo and torch a shipped set was trained under (a newer MuJoCo
     changed the heading task's figures)."""

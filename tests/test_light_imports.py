@@ -36,7 +36,7 @@ def test_the_api_process_imports_neither_torch_nor_mujoco(tmp_path):
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["heavy"] == []
     assert out["tasks"] == ["carry", "dribble", "heading", "holdout"]
-    assert out["sets"] == ["ant", "biped", "biped_locomotion", "humanoid", "trex"] and "fast_transfer" in out["presets"]
+    assert out["sets"] == ["ant", "biped", "biped_locomotion", "humanoid", "humanoid_locomotion", "trex"] and "fast_transfer" in out["presets"]
     # Validation ran in this light process: a good request queued, a set for the wrong character refused.
     assert out["ok"] == 201 and out["bad"] == [422, "primitive_set"]
 
