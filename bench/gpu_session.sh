@@ -9,7 +9,7 @@
 #   SECONDS  the whole script's wall-clock allowance; each benchmark has a fixed cap (below) and
 #            pre-training gets the rest, less EXPORT_S to write the set
 #   CLIP     clip files or folders to pre-train on (default data_fixtures/humanoid); the run
-#            starts from the bundled `humanoid` set (--init)
+#            starts from a bundled set (--init; PRIMO_INIT)
 # Environment:
 #   PRIMO_KIT=DIR    install offline from DIR, for a machine that has torch with CUDA but no
 #                    network: DIR/wheels/*.whl (pip --no-deps --target), DIR/warp_py.zip (warp-lang's
@@ -25,6 +25,8 @@
 #   PRIMO_NATIVE_ENVS  the native backend's worlds in its training benchmark (default 1024)
 #   PRIMO_ENV_STEPS  env steps (worlds x steps) per env-throughput measurement (default 40000)
 #   PRIMO_PRESET     the pre-training preset (default fast_init_gpu)
+#   PRIMO_INIT       the set to start from (default humanoid; humanoid_locomotion to go on with the
+#                    shipped real-mocap set on its corpus, runs/locomotion_humanoid)
 # A smoke run on a CPU: PRIMO_DEVICE=cpu PRIMO_SIZES=4 PRIMO_NATIVE_ENVS=4 PRIMO_ENV_STEPS=20 \
 #   PRIMO_PRESET=tiny.toml bench/gpu_session.sh /tmp/smoke 600   (tiny.toml: a preset of 4 worlds)
 # Every step runs under `timeout`; a step that fails is logged and the next one runs.
@@ -112,7 +114,7 @@ step train_native_cuda 120 "$out/train_native_cuda.json" \
 
 # Pre-training for the rest: Ctrl-C (SIGINT from timeout) checkpoints at the last iteration's end.
 run="$out/pretrain"
-args=(pretrain --character humanoid --clips "${clips[@]}" --preset "$PRESET" --init humanoid
+args=(pretrain --character humanoid --clips "${clips[@]}" --preset "$PRESET" --init "${PRIMO_INIT:-humanoid}"
       --backend warp --device "$DEVICE" --seed 0 --out "$run" --no-progress)
 [ -n "${PRIMO_LICENCE:-}" ] && args+=(--licence "$PRIMO_LICENCE")
 resume=(); [ -f "$run/checkpoint.safetensors" ] && resume=(--resume)
