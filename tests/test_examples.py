@@ -27,3 +27,23 @@ def test_stable_baselines3_ppo_runs():
     assert model.num_timesteps >= 256
     # the example logs to stdout only: SB3's default logger would leave a folder per run in the temp dir
     assert set(Path(tempfile.gettempdir()).glob("SB3-*")) == before
+
+
+def test_compare_runs_draws_a_configuration_over_seeds_as_mean_and_spread(tmp_path):
+    import subprocess
+    runs = []
+    for seed, level in enumerate((0.2, 0.4, 0.6)):  # three seeds' metrics: 12 iterations of 4,096 samples
+        run = tmp_path / f"seed_{seed}"
+        run.mkdir()
+        rows = [f"{i},{4096 * (i + 1)},2048.0,{level + 0.01 * i},50.0" for i in range(12)]
+        (run / "metrics.csv").write_text("iteration,samples,samples_per_s,reward,episode_length\n" + "\n".join(rows))
+        runs.append(str(run))
+    out = tmp_path / "curves.png"
+    r = subprocess.run([sys.executable, str(REPO / "examples" / "compare_runs.py"), ",".join(runs), runs[0],
+                        "--labels", "three", "one", "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    three, one = r.stdout.splitlines()[:2]
+    # first 10 iterations: 0.245 + level; last 10: 0.265 + level; over seeds, std 0.2
+    assert "first 10 0.445 ± 0.200, last 10 0.465 ± 0.200" in three and "(3 runs)" in three
+    assert "first 10 0.245, last 10 0.265" in one and "49152 samples in 0.4 min of iterations" in one
+    assert out.read_bytes()[:4] == b"\x89PNG"
