@@ -59,6 +59,10 @@ def main() -> int:
     for group, label in zip(groups, labels):
         curves = [read_curves(run, args.max_samples) for run in group]
         n = min(len(c["samples"]) for c in curves)  # seeds of one preset share the iteration size
+        for run, c in zip(group, curves):  # averaged by iteration: the iterations must be the same samples
+            if not np.array_equal(c["samples"][:n], curves[0]["samples"][:n]):
+                raise SystemExit(f"compare_runs: {RunFolder(run).metrics}: its iterations are not at the samples of "
+                                 f"{RunFolder(group[0]).metrics}'s; a group is one configuration over seeds")
         stack = {k: np.stack([c[k][:n] for c in curves]) for k in curves[0]}
         mean = {k: v.mean(axis=0) for k, v in stack.items()}
         std = {k: v.std(axis=0, ddof=1) if len(group) > 1 else np.zeros(n) for k, v in stack.items()}

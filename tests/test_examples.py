@@ -47,3 +47,16 @@ def test_compare_runs_draws_a_configuration_over_seeds_as_mean_and_spread(tmp_pa
     assert "first 10 0.445 ± 0.200, last 10 0.465 ± 0.200" in three and "(3 runs)" in three
     assert "first 10 0.245, last 10 0.265" in one and "49152 samples in 0.4 min of iterations" in one
     assert out.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_compare_runs_refuses_a_group_whose_iterations_differ(tmp_path):
+    import subprocess
+    for name, batch in (("a", 4096), ("b", 2048)):
+        (tmp_path / name).mkdir()
+        rows = [f"{i},{batch * (i + 1)},2048.0,0.5,50.0" for i in range(4)]
+        (tmp_path / name / "metrics.csv").write_text("iteration,samples,samples_per_s,reward,episode_length\n"
+                                                     + "\n".join(rows))
+    r = subprocess.run([sys.executable, str(REPO / "examples" / "compare_runs.py"), f"{tmp_path / 'a'},{tmp_path / 'b'}",
+                        "--out", str(tmp_path / "c.png")], capture_output=True, text=True)
+    assert r.returncode == 1 and "b/metrics.csv: its iterations are not at the samples of" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "c.png").exists()
