@@ -30,8 +30,12 @@ def test_a_run_initialised_from_a_set_acts_as_the_set_and_says_so(tmp_path):
     the provenance, and the exported set records it."""
     out = tmp_path / "run"
     pretrain("biped", CLIPS, TINY, out, progress=False, init="biped")
-    start = read_manifest(out / "primitives")["initialised_from"]
+    manifest = read_manifest(out / "primitives")
+    start = manifest["initialised_from"]
     assert start["set"] == "biped" and start["sha256"] == read_manifest("biped")["sha256"]
+    # No licence given: the derived weights say they inherit the init set's terms.
+    assert start["licence"] == read_manifest("biped")["licence"]
+    assert "initialised from the set biped" in manifest["licence"] and start["licence"] in manifest["licence"]
     state, goal = observations()
     theirs, _ = load_primitive_set("biped")
     ours, _ = load_primitive_set(out / "primitives")
@@ -45,6 +49,7 @@ def test_a_fresh_run_acts_unlike_the_set(tmp_path):
     out = tmp_path / "fresh"
     pretrain("biped", CLIPS, TINY, out, progress=False)
     assert read_manifest(out / "primitives")["initialised_from"] is None
+    assert read_manifest(out / "primitives")["licence"] is None  # none stated, none inherited
     state, goal = observations()
     theirs, _ = load_primitive_set("biped")
     ours, _ = load_primitive_set(out / "primitives")
@@ -71,6 +76,16 @@ def test_cli_init_flag(tmp_path):
                         "--init", "biped", "--out", str(out), "--no-progress"], capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr
     assert json.loads((out / "primitives" / "manifest.json").read_text())["initialised_from"]["set"] == "biped"
+    assert "--init biped: its weights are under" in r.stderr  # said before training, not only in the manifest
+    licensed = tmp_path / "licensed"
+    r = subprocess.run([sys.executable, "-m", "primo", "pretrain", "--character", "biped", "--clips", *map(str, CLIPS),
+                        "--preset", "fast", "--budget", "64", "--num-envs", "4", "--steps-per-env", "16",
+                        "--init", "biped", "--licence", "CC BY 4.0 (my clips); MIT (the biped set)",
+                        "--out", str(licensed), "--no-progress"], capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    assert "its weights are under" not in r.stderr
+    manifest = json.loads((licensed / "primitives" / "manifest.json").read_text())
+    assert manifest["licence"] == "CC BY 4.0 (my clips); MIT (the biped set)"
     r = subprocess.run([sys.executable, "-m", "primo", "pretrain", "--character", "humanoid", "--clips", str(CLIPS[0]),
                         "--preset", "fast", "--init", "biped", "--out", str(tmp_path / "bad")],
                        capture_output=True, text=True, cwd=REPO)

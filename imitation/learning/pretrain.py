@@ -33,7 +33,8 @@ def initial_model(path: str | Path, character: str, config: PPOConfig, env) -> t
     e.g. the set trained on primo's synthetic walks, on real motion capture. Its normalisers go
     on adapting as in any run; the value network is fresh (seeded by the caller). The set must be
     of ``character``, of the model and options ``config`` trains, and fit ``env``'s sizes; a
-    mismatch is a ValueError naming the field. Provenance: the set's path and weights' SHA-256."""
+    mismatch is a ValueError naming the field. Provenance: the set's path, weights' SHA-256 and
+    licence (the terms the new weights inherit)."""
     from .primitive_set import load_pretrain_gating, load_primitives, model_of, model_policy
 
     tensors, manifest = load_primitives(path, character=character, state_size=env.state_size,
@@ -49,7 +50,19 @@ def initial_model(path: str | Path, character: str, config: PPOConfig, env) -> t
     policy, _ = model_policy(name, options, manifest, env.goal_size, tensors, gating, where=f"init {path}")
     state_norm = RunningNorm.from_tensors(tensors, "state_norm.", config.obs_clip)
     goal_norm = RunningNorm.from_tensors(gating, "goal_norm.", config.obs_clip)
-    return policy, state_norm, goal_norm, {"set": str(path), "sha256": manifest["sha256"]}
+    return policy, state_norm, goal_norm, {"set": str(path), "sha256": manifest["sha256"],
+                                           "licence": manifest.get("licence")}
+
+
+def derived_licence(licence: str | None, start: dict | None) -> str | None:
+    """The ``licence`` a set's manifest states: ``licence`` as given; when none is given but the
+    run started from a set whose terms are stated (``start``: ``initial_model``'s provenance),
+    those terms, said to be inherited, since the new weights derive from that set's (the terms of
+    the run's own clips stay unstated: only the trainer knows them)."""
+    if licence is not None or not start or not start.get("licence"):
+        return licence
+    return (f"not stated for this run's own clips (--licence); initialised from the set {start['set']}, "
+            f"whose weights are under: {start['licence']}")
 
 
 def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path, resume: bool = False,
@@ -96,7 +109,8 @@ def pretrain(character: str, clips: list, config: PPOConfig, out_dir: str | Path
     info = {"character": character, "task": task, "policy": cfg.policy, "policy_options": cfg.policy_options,
             "state_size": env.state_size, "goal_size": env.goal_size, "action_size": env.action_size,
             "clips": file_hashes([c for c in clips if isinstance(c, (str, Path))]),
-            "budget": cfg.budget, "samples": run["samples"], "final_metrics": final, "licence": licence,
+            "budget": cfg.budget, "samples": run["samples"], "final_metrics": final,
+            "licence": derived_licence(licence, start),
             "initialised_from": start}
     exported = None
     if cfg.policy in MODELS and not run["stopped"]:

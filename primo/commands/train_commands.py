@@ -7,6 +7,7 @@ import argparse
 import dataclasses
 import json
 import re
+import sys
 from pathlib import Path
 
 from motion import characters
@@ -63,7 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--licence", metavar="TEXT",
                    help="the terms the set's weights are under, written into its manifest's `licence` (weights "
                         "inherit the terms of the motion they were trained on: e.g. \"CC BY-NC 4.0 (Bandai Namco "
-                        "Research Motion dataset)\"; default: none stated)")
+                        "Research Motion dataset)\"; default: none stated, or with --init the init set's, said to be inherited)")
     p.add_argument("--primitive-clips", nargs="+", metavar="CLIP[,CLIP...]",
                    help="a hierarchical preset's primitives: one comma-separated clip list per primitive (names of "
                         "--clips files, with or without suffix, or paths), each primitive trained on its list alone "
@@ -195,6 +196,8 @@ def run_pretrain(args) -> int:
         return pretrain_hierarchical_command(args, config, clips)
     if args.primitive_clips:
         raise ValueError(f"--primitive-clips: for a hierarchical preset; {args.preset} trains {config.policy}")
+    if args.init is not None and args.licence is None:
+        note_inherited_licence(args.init)
     result = pretrain(args.character, clips, config, args.out, resume=args.resume, progress=not args.no_progress,
                       licence=args.licence, init=args.init, backend=args.backend, device=args.device)
     if args.json:
@@ -205,6 +208,19 @@ def run_pretrain(args) -> int:
     if result.get("primitives"):
         print(f"  primitive set: {result['primitives']}")
     return 0
+
+
+def note_inherited_licence(init: str) -> None:
+    """Say on stderr, before training, what terms a set started from ``init`` inherits when
+    --licence is left out (the manifest records them: ``pretrain.derived_licence``)."""
+    from imitation.learning.primitive_set import read_manifest
+    try:
+        terms = read_manifest(init).get("licence")
+    except (OSError, ValueError):
+        return  # pretrain refuses the set, naming why
+    if terms:
+        print(f"note: --init {init}: its weights are under \"{terms}\"; the new set's manifest says it inherits "
+              f"them; state the terms of the new set (its clips' included) with --licence", file=sys.stderr)
 
 
 def pretrain_hierarchical_command(args, config, clips) -> int:
