@@ -60,3 +60,20 @@ def test_compare_runs_refuses_a_group_whose_iterations_differ(tmp_path):
                         "--out", str(tmp_path / "c.png")], capture_output=True, text=True)
     assert r.returncode == 1 and "b/metrics.csv: its iterations are not at the samples of" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "c.png").exists()
+
+
+def test_compare_runs_third_panel_takes_any_metrics_column_and_names_a_missing_one(tmp_path):
+    import subprocess
+    run = tmp_path / "ant"
+    run.mkdir()
+    rows = [f"{i},{4096 * (i + 1)},2048.0,0.5,,{-2.0 - 0.1 * i}" for i in range(4)]  # the Ant: no episode ends
+    (run / "metrics.csv").write_text("iteration,samples,samples_per_s,reward,episode_length,entropy\n" + "\n".join(rows))
+    script = str(REPO / "examples" / "compare_runs.py")
+    r = subprocess.run([sys.executable, script, str(run), "--panel", "entropy", "--out", str(tmp_path / "e.png")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "e.png").read_bytes()[:4] == b"\x89PNG"
+    r = subprocess.run([sys.executable, script, str(run), "--panel", "approx_kl", "--out", str(tmp_path / "k.png")],
+                       capture_output=True, text=True)
+    assert r.returncode == 1 and "ant/metrics.csv: no column 'approx_kl' (--panel)" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "k.png").exists()
