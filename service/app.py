@@ -18,7 +18,7 @@ import re
 import secrets
 import shutil
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, FastAPI, Header, Query, Request, Response
 from fastapi.exceptions import RequestValidationError
@@ -249,9 +249,12 @@ def create_app(settings: Settings, lock: DataDirLock | None = None) -> FastAPI:
 
     @v1.get("/jobs", response_model=JobList, responses=ERRORS, tags=["jobs"])
     def list_jobs(status: JobStatus | None = None, cursor: Annotated[str | None, Query(pattern=r"^[0-9]{1,18}$")] = None,
-                  limit: Annotated[int, Query(ge=1, le=200)] = 50) -> JobList:
-        """Jobs in submission order, ``limit`` per page; ``next_cursor`` fetches the next page."""
-        rows = store.list_jobs(status, int(cursor or 0), limit + 1)
+                  limit: Annotated[int, Query(ge=1, le=200)] = 50,
+                  order: Annotated[Literal["oldest", "newest"], Query(
+                      description="oldest first (submission order, the default) or newest first")] = "oldest") -> JobList:
+        """Jobs in submission order (``order=newest``: the latest first), ``limit`` per page;
+        ``next_cursor`` fetches the next page in the same order."""
+        rows = store.list_jobs(status, int(cursor) if cursor else None, limit + 1, newest_first=order == "newest")
         more = len(rows) > limit
         rows = rows[:limit]
         return JobList(items=[job_view(r, settings.jobs_dir) for r in rows],

@@ -123,9 +123,12 @@ class Client:
         headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}
         return self._request("POST", "/v1/jobs", json=body, headers=headers).json()
 
-    def jobs(self, status: str | None = None, cursor: str | None = None, limit: int = 50) -> dict:
-        """One page: {"items": [...], "next_cursor": ...}."""
-        params = {k: v for k, v in (("status", status), ("cursor", cursor), ("limit", limit)) if v is not None}
+    def jobs(self, status: str | None = None, cursor: str | None = None, limit: int = 50,
+             order: str | None = None) -> dict:
+        """One page: {"items": [...], "next_cursor": ...}; ``order`` "oldest" (the API's default) or
+        "newest" first."""
+        params = {k: v for k, v in (("status", status), ("cursor", cursor), ("limit", limit), ("order", order))
+                  if v is not None}
         return self._request("GET", "/v1/jobs", params=params).json()
 
     def job(self, job_id: str) -> dict:

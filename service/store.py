@@ -238,14 +238,19 @@ class JobStore:
         with self.connect() as conn:
             return conn.execute(JOB_ROW + " WHERE id = ?", (job_id,)).fetchone()
 
-    def list_jobs(self, status: str | None = None, after_seq: int = 0, limit: int = 50) -> list[sqlite3.Row]:
-        """Jobs in submission order after ``after_seq`` (the cursor), optionally of one status."""
+    def list_jobs(self, status: str | None = None, cursor: int | None = None, limit: int = 50,
+                  newest_first: bool = False) -> list[sqlite3.Row]:
+        """Jobs in submission order (``newest_first``: the reverse) past ``cursor`` (the seq of the
+        previous page's last job; None: from the start), optionally of one status."""
+        where, args = ["seq < ?" if newest_first else "seq > ?"], [cursor if cursor is not None else
+                                                                    (2 ** 63 - 1 if newest_first else 0)]
+        if status is not None:
+            where.append("status = ?")
+            args.append(status)
+        order = "DESC" if newest_first else "ASC"
         with self.connect() as conn:
-            if status is None:
-                return conn.execute(JOB_ROW + " WHERE seq > ? ORDER BY seq LIMIT ?",
-                                    (after_seq, limit)).fetchall()
-            return conn.execute(JOB_ROW + " WHERE status = ? AND seq > ? ORDER BY seq LIMIT ?",
-                                (status, after_seq, limit)).fetchall()
+            return conn.execute(JOB_ROW + f" WHERE {' AND '.join(where)} ORDER BY seq {order} LIMIT ?",
+                                (*args, limit)).fetchall()
 
     def count(self, status: str) -> int:
         with self.connect() as conn:

@@ -190,22 +190,22 @@ def test_with_a_key_the_page_asks_for_it_and_shows_nothing_without_it(page, tmp_
         expect(progress).not_to_have_text(first, timeout=TRAINING_S * 1000)
         expect(page.locator(f'#jobs tr[data-job="{job_id}"]')).to_have_attribute("data-status", "running")
 
-        # Pages by the API's cursor: three jobs, two a page (the other two wait behind the first).
+        # Pages by the API's cursor, newest first: three jobs, two a page (the other two wait behind the first).
         headers = {"X-API-Key": key}
         queued = [httpx.post(f"{server.url}/v1/jobs", headers=headers, json={
             "task": "heading", "primitive_set": "humanoid", "budget": 1000, "seed": i}).json()["id"] for i in (1, 2)]
         shown = lambda: page.locator("#jobs tbody tr").evaluate_all("rows => rows.map(r => r.dataset.job)")
         page.goto(f"{server.url}/#/jobs?limit=2")
         expect(page.locator("#jobs tbody tr")).to_have_count(2)
-        assert shown() == [job_id, queued[0]]
+        assert shown() == [queued[1], queued[0]]
         page.click("#next-page")
         expect(page.locator("#jobs tbody tr")).to_have_count(1)
-        assert shown() == [queued[1]] and page.locator("#next-page").count() == 0
+        assert shown() == [job_id] and page.locator("#next-page").count() == 0
         page.click("#previous-page")
         expect(page.locator(f'#jobs tr[data-job="{queued[0]}"]')).to_have_count(1)
         page.select_option("#status-filter", "queued")
         expect(page.locator("#jobs tbody tr")).to_have_count(2)
-        assert shown() == queued and page.locator("#next-page").count() == 0
+        assert shown() == queued[::-1] and page.locator("#next-page").count() == 0
         for other in queued:
             assert httpx.post(f"{server.url}/v1/jobs/{other}/cancel", headers=headers).json()["status"] == "cancelled"
             assert httpx.delete(f"{server.url}/v1/jobs/{other}", headers=headers).status_code == 204

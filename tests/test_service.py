@@ -327,6 +327,18 @@ def test_pagination_and_status_filter(service):
         if cursor is None:
             break
     assert pages == [ids[0:2], ids[2:4], ids[4:]]
+    # Newest first, by the same cursors read the other way; a status filter keeps that order.
+    pages, cursor = [], None
+    while True:
+        page = client.get("/v1/jobs", params={"limit": 2, "order": "newest", **({"cursor": cursor} if cursor else {})}).json()
+        pages.append([j["id"] for j in page["items"]])
+        cursor = page["next_cursor"]
+        if cursor is None:
+            break
+    assert pages == [ids[:2:-1], ids[2:0:-1], ids[:1]]
+    assert [j["id"] for j in client.get("/v1/jobs?status=cancelled&order=newest").json()["items"]] == [ids[3], ids[1]]
+    r = client.get("/v1/jobs?order=latest")
+    assert r.status_code == 422 and "order" in r.json()["error"]["message"]
     assert [j["id"] for j in client.get("/v1/jobs?status=cancelled").json()["items"]] == [ids[1], ids[3]]
     assert [j["id"] for j in client.get("/v1/jobs?status=queued&limit=2").json()["items"]] == [ids[0], ids[2]]
     events = client.get(f"/v1/jobs/{ids[1]}/events", params={"after": 1}).json()

@@ -79,6 +79,13 @@ def test_heading_job_from_submission_to_evaluated_artifact(tmp_path, humanoid_se
             assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
             shown = primo("jobs", "show", job["id"], "--url", server.url, api_key=key)
             assert "succeeded" in shown.stdout and "gating.safetensors" in shown.stdout
+            later = client.submit("heading", set_id, 768, overrides=TINY)
+            client.cancel(later["id"])
+            listed = primo("jobs", "list", "--newest", "--limit", "1", "--url", server.url, api_key=key)
+            assert later["id"] in listed.stdout and job["id"] not in listed.stdout, listed.stdout
+            assert listed.stdout.rstrip().endswith(f"more: --newest --cursor {client.jobs(order='newest', limit=1)['next_cursor']}")
+            oldest = primo("jobs", "list", "--limit", "1", "--url", server.url, api_key=key)
+            assert job["id"] in oldest.stdout and later["id"] not in oldest.stdout
         manifest = json.loads((tmp_path / "artifact" / "manifest.json").read_text())
         assert manifest["task"] == "heading" and manifest["samples"] == 768
         report = evaluate_gating(tmp_path / "artifact", episodes=2, num_envs=2)
@@ -137,7 +144,7 @@ def test_cli_without_a_server_prints_one_error_line(tmp_path):
 @pytest.mark.parametrize("action, flags", [
     ("submit", ["--task", "--primitive-set", "--mode", "--budget", "--seed", "--preset", "--override", "--metadata",
                 "--idempotency-key", "--watch", "--json"]),
-    ("list", ["--status", "--limit", "--cursor", "--json"]),
+    ("list", ["--status", "--limit", "--cursor", "--newest", "--json"]),
     ("show", ["--json"]), ("watch", ["--json"]), ("cancel", []), ("delete", []), ("delete-set", []),
     ("download", ["--file", "--out"]),
 ])

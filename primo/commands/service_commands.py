@@ -84,12 +84,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the job as JSON")
     p.set_defaults(run=run_submit)
 
-    p = jsub.add_parser("list", parents=[client], help="list jobs, oldest first",
-                        description="List jobs in submission order, one line each.")
+    p = jsub.add_parser("list", parents=[client], help="list jobs, oldest first (--newest: latest first)",
+                        description="List jobs in submission order (or newest first), one line each.")
     p.add_argument("--status", choices=("queued", "running", "cancelling", "succeeded", "failed", "cancelled"),
                    help="only jobs in this state")
     p.add_argument("--limit", type=int, default=50, help="jobs per page (default 50, at most 200)")
-    p.add_argument("--cursor", help="the next_cursor a previous page printed")
+    p.add_argument("--cursor", help="the next_cursor a previous page printed (with the same --newest)")
+    p.add_argument("--newest", action="store_true", help="newest first")
     p.add_argument("--json", action="store_true", help="print the page as JSON")
     p.set_defaults(run=run_list)
 
@@ -257,7 +258,7 @@ def run_submit(args) -> int:
 
 def run_list(args) -> int:
     with _client(args) as client:
-        page = client.jobs(args.status, args.cursor, args.limit)
+        page = client.jobs(args.status, args.cursor, args.limit, order="newest" if args.newest else None)
     if args.json:
         print(json.dumps(page))
         return 0
@@ -267,7 +268,7 @@ def run_list(args) -> int:
         print(f"{job['id']:<22}{job['status']:<12}{job['task']:<10}{job['primitive_set']:<24}{steps:>20}"
               f"{_fmt(job['reward']):>8}  {job['created_at'][:19]}")
     if page["next_cursor"]:
-        print(f"more: --cursor {page['next_cursor']}")
+        print(f"more: {'--newest ' if args.newest else ''}--cursor {page['next_cursor']}")
     return 0
 
 

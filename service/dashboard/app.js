@@ -331,7 +331,8 @@ async function jobsView(main, params) {
   const cursor = params.get("cursor") || "";
   const trail = (params.get("trail") || "").split(",").filter(Boolean);  // the cursors of the pages before
   const limit = params.get("limit") || "";  // jobs per page (the API's 1 to 200); PAGE_SIZE when absent
-  const query = new URLSearchParams({limit: limit || PAGE_SIZE});
+  // Newest first: the job just submitted, or still running, heads the list.
+  const query = new URLSearchParams({limit: limit || PAGE_SIZE, order: "newest"});
   if (status) query.set("status", status);
   if (cursor) query.set("cursor", cursor);
   const shown = current();
