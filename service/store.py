@@ -242,14 +242,16 @@ class JobStore:
                   newest_first: bool = False) -> list[sqlite3.Row]:
         """Jobs in submission order (``newest_first``: the reverse) past ``cursor`` (the seq of the
         previous page's last job; None: from the start), optionally of one status."""
-        where, args = ["seq < ?" if newest_first else "seq > ?"], [cursor if cursor is not None else
-                                                                    (2 ** 63 - 1 if newest_first else 0)]
+        where, args = [], []
+        if cursor is not None:
+            where.append("seq < ?" if newest_first else "seq > ?")
+            args.append(cursor)
         if status is not None:
             where.append("status = ?")
             args.append(status)
-        order = "DESC" if newest_first else "ASC"
+        clause = f" WHERE {' AND '.join(where)}" if where else ""
         with self.connect() as conn:
-            return conn.execute(JOB_ROW + f" WHERE {' AND '.join(where)} ORDER BY seq {order} LIMIT ?",
+            return conn.execute(JOB_ROW + f"{clause} ORDER BY seq {'DESC' if newest_first else 'ASC'} LIMIT ?",
                                 (*args, limit)).fetchall()
 
     def count(self, status: str) -> int:
