@@ -171,7 +171,10 @@ def test_compare_trains_a_grid_and_resumes_it(primitive_set, capsys, tmp_path):
     weights = (out / "heading_humanoid" / primitive_set.name / "seed_0" / "gating" / "gating.safetensors").read_bytes()
     code, again, err = primo(capsys, *grid)   # everything finished: nothing trained, the same table
     assert code == 0 and again == out_text, err
-    assert all(r["training_minutes"] is None for r in json.loads((out / "manifest.json").read_text())["runs"])
+    kept = json.loads((out / "manifest.json").read_text())["runs"]
+    assert all(r["training_minutes"] is None for r in kept)   # nothing trained by this call, but the runs'
+    assert [r["iteration_minutes"] for r in kept] == [r["iteration_minutes"] for r in manifest["runs"]]  # own time
+    assert all(r["iteration_minutes"] > 0 for r in kept)
     assert (out / "heading_humanoid" / primitive_set.name / "seed_0" / "gating" / "gating.safetensors").read_bytes() \
         == weights
     code, _, err = primo(capsys, *grid[:-len(TINY) - len(EVAL)], "--budget", "256", *EVAL)

@@ -641,6 +641,17 @@ def curve(run: Run) -> tuple[np.ndarray, np.ndarray]:
     return (np.array([r["samples"] for r in rows], dtype=float), np.array([r[key] for r in rows], dtype=float))
 
 
+def iteration_minutes(path: str | Path) -> float | None:
+    """Minutes the run's PPO iterations took, from its metrics.csv (each row's batch over its
+    samples/s: collection and update, whichever process trained it, resumes included; start-up,
+    checkpoints and evaluation not counted). None when the folder has no metrics rows."""
+    rows = read_metrics(RunFolder(path).metrics)
+    if not rows:
+        return None
+    samples = [0] + [r["samples"] for r in rows]
+    return sum((b - a) / r["samples_per_s"] for a, b, r in zip(samples, samples[1:], rows)) / 60
+
+
 def mean_curve(runs: list[Run]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Steps (S,), mean (S,) and sample std (S,; NaN for one run) of the runs' curves on the first
     run's steps up to the shortest run's last one (others linearly interpolated)."""

@@ -453,7 +453,8 @@ def write_grid_outputs(args, cells, spec, trained) -> None:
                                               "processor": platform.processor(), **software_versions()},
                 "evaluation": dataclasses.asdict(spec),
                 "runs": [{**t["request"], "folder": str(t["folder"]), "command": transfer_command(t),
-                          "training_minutes": t["minutes"]} for t in trained],
+                          "training_minutes": t["minutes"],
+                          "iteration_minutes": comparison.iteration_minutes(t["folder"])} for t in trained],
                 "pretrained": getattr(args, "pretrained", [])}
     atomic_write_text(out / "manifest.json", json.dumps(json_safe(manifest), indent=2) + "\n")
 
