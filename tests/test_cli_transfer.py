@@ -95,6 +95,13 @@ def test_compare_gives_the_mean_and_sample_std_over_seeds(runs, capsys, tmp_path
     random = evaluate_gating(runs[0] / "gating", episodes=2, num_envs=2, seed=1, random_baseline=True)["random"]
     assert cell["random"]["reward_per_step"] == pytest.approx(random["mean_reward_per_step"], rel=1e-9)
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the curves read at 25/50/100% of the 128 steps: before the first iteration (64 steps), the
+    # first iteration's reward, the last's; means and sample stds over the seeds
+    firsts, lasts = ([read_metrics(runs[s] / "metrics.csv")[i]["reward"] for s in (0, 1)] for i in (0, 1))
+    speed = cell["learning_speed"]
+    assert speed["0.25"] == {"mean": None, "std": None}
+    assert speed["0.5"]["mean"] == pytest.approx(np.mean(firsts)) and speed["1.0"]["mean"] == pytest.approx(np.mean(lasts))
+    assert speed["1.0"]["std"] == pytest.approx(np.std(lasts, ddof=1))
 
     from imitation.learning import comparison
     steps, mean, std = comparison.mean_curve([comparison.read_run(runs[s]) for s in (0, 1)])
@@ -109,6 +116,9 @@ def test_compare_gives_the_mean_and_sample_std_over_seeds(runs, capsys, tmp_path
     row = next(line for line in out.splitlines() if line.startswith("| heading: humanoid"))
     assert f"{np.mean(rewards):.3f} ± {np.std(rewards, ddof=1):.3f} (2 seeds)" in row and "| 128 |" in row
     assert "mcp k=4 (" in out and "gating+primitives" in out
+    speed_row = next(line for line in out.splitlines() if line.startswith("| heading: humanoid | mcp k=4"))
+    assert speed_row.startswith("| heading: humanoid | mcp k=4") and speed_row.split(" | ")[2] == "-"
+    assert f"{np.mean(lasts):.3f} ± {np.std(lasts, ddof=1):.3f} |" in speed_row
 
 
 def test_compare_refuses_what_it_cannot_compare(primitive_set, runs, capsys, tmp_path):

@@ -469,6 +469,34 @@ class Cell:
             out[k] = {"mean": mean, "std": std}
         return out
 
+    def learning_speed(self) -> dict[float, dict]:
+        """Figure 9's curves read at ``SPEED_AT`` of the budget: for each fraction, the
+        {"mean", "std"} over seeds of ``training_reward_at`` (NaN where a seed has no iteration
+        yet)."""
+        out = {}
+        for fraction in SPEED_AT:
+            mean, std = mean_std([training_reward_at(r, fraction) for r in self.runs])
+            out[fraction] = {"mean": mean, "std": std}
+        return out
+
+
+#: Where the learning-speed table reads the training curves: fractions of the row's budget.
+SPEED_AT = (0.25, 0.5, 1.0)
+
+
+def training_reward_at(run: Run, fraction: float) -> float:
+    """The run's training reward per step in [0, 1] (``curve``: stochastic actions, as trained)
+    at ``fraction`` of its budget: the mean over its iterations in the tenth of the budget that
+    ends there (the last iteration before it where none falls inside: batches differ by model),
+    NaN before its first iteration. A mean over a stretch of steps, not one iteration's batch,
+    so that runs whose iterations are of different sizes read alike."""
+    steps, reward = curve(run)
+    end = fraction * run.budget
+    inside = np.nonzero((steps <= end) & (steps > end - 0.1 * run.budget))[0]
+    if not len(inside):
+        inside = np.nonzero(steps <= end)[0][-1:]
+    return float(reward[inside].mean()) if len(inside) else math.nan
+
 
 #: Table 2's columns in the paper's order (section E's model names, ``config.POLICIES``); other
 #: models follow.
@@ -613,6 +641,20 @@ def table(cells: list[Cell], spec: EvalSpec) -> str:
             figures_ = [paper_figure(row, m) for m in models]
             lines.append(f"| {row[0]}: {row[1]} | " + " | ".join("-" if f is None else f"{f[0]:.3f} ± {f[1]:.3f}"
                                                                 for f in figures_) + " |")
+    lines += ["", "Learning speed, Figure 9's curves read at a quarter, half and all of the budget: the training "
+              "reward per step in [0, 1] (stochastic actions, as trained), the mean of the iterations in the tenth of the "
+              "budget ending there, mean ± sample std over seeds:", "",
+              "| task: character | column | " + " | ".join(f"{f:.0%} of the budget" for f in SPEED_AT) + " |",
+              "|---" * (len(SPEED_AT) + 2) + "|"]
+    for row in rows:
+        for label in columns:
+            cell = next((c for c in cells if c.first.row == row and c.label == label), None)
+            if cell is None:
+                continue
+            speed = cell.learning_speed()
+            lines.append(f"| {row[0]}: {row[1]} | {label} | " + " | ".join(
+                "-" if math.isnan(v["mean"]) else f"{v['mean']:.3f}" + ("" if math.isnan(v["std"]) else f" ± {v['std']:.3f}")
+                for v in speed.values()) + " |")
     return "\n".join(lines)
 
 
@@ -622,12 +664,17 @@ def table_csv(cells: list[Cell]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["task", "character", "column", "model", "k", "primitive_set", "primitive_set_sha256", "mode", "start",
-                "budget", "seeds", "n", "reward_mean", "reward_std", "random_reward"])
+                "budget", "seeds", "n", "reward_mean", "reward_std", "random_reward",
+                *(f"train_{f:.0%}_{k}".replace("%", "pct") for f in SPEED_AT for k in ("mean", "std"))])
+    def number(v: float) -> str:
+        return "" if math.isnan(v) else repr(v)
+
     for c in cells:
         r, s = c.first, c.summary()["reward_per_step"]
         w.writerow([r.task, r.character, c.label, r.model, "" if r.k is None else r.k, r.set_label, r.set_sha256, r.mode,
                     r.start, r.budget, " ".join(map(str, c.seeds)), len(c.runs), repr(s["mean"]),
-                    "" if math.isnan(s["std"]) else repr(s["std"]), repr(c.evaluations[0]["random"]["reward_per_step"])])
+                    number(s["std"]), repr(c.evaluations[0]["random"]["reward_per_step"]),
+                    *(number(v[k]) for v in c.learning_speed().values() for k in ("mean", "std"))])
     return buf.getvalue()
 
 
