@@ -215,7 +215,10 @@ def test_a_killed_service_follows_collects_and_resumes_its_jobs_on_restart(serve
         assert "gating.safetensors" in client.job(short["id"])["artifacts"]
         client.download(short["id"], "gating.safetensors", tmp_path)
         assert_resumed(client, lost, tmp_path)
-        assert actor(lost, 1) is None and actor(lost, 2) is None and actor(on, 1) is None
+        # the outcome is recorded before the attempt's actor is ended (a server dying between the two
+        # keeps the result): a finished job's actors go right after, not with it
+        wait_for("the finished jobs' actors to be gone", lambda: actor(lost, 1) is None and actor(lost, 2) is None
+                 and actor(on, 1) is None, timeout=30)
 
 
 @pytest.mark.ray
