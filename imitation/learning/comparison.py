@@ -604,7 +604,8 @@ def compare(paths: list[str | Path], spec: EvalSpec = EvalSpec(), progress=None)
 def table(cells: list[Cell], spec: EvalSpec) -> str:
     """Table 2's layout in Markdown: rows task: character, a column per model (set, mode,
     start), cells mean +- sample std (n seeds) of the evaluated reward per step; the row's
-    budget and random actions' figure beside."""
+    budget and random actions' figure beside; then the paper's figures for these rows and
+    models, and each cell's learning speed (``Cell.learning_speed``)."""
     ordered = sorted({c.label: c.first for c in cells}.items(), key=lambda item: column_order(item[1]))
     columns = [label for label, _ in ordered]
     rows = list(dict.fromkeys(c.first.row for c in cells))
@@ -660,12 +661,14 @@ def table(cells: list[Cell], spec: EvalSpec) -> str:
 
 def table_csv(cells: list[Cell]) -> str:
     """The cells as CSV, one line each: what they trained, the seeds, the reward per step's mean
-    and sample std over seeds (empty for one seed), random actions'."""
+    and sample std over seeds (empty for one seed), random actions', and the learning speed's
+    mean and std at each of ``SPEED_AT`` (``train_25pct_mean``, ...; empty where NaN)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["task", "character", "column", "model", "k", "primitive_set", "primitive_set_sha256", "mode", "start",
                 "budget", "seeds", "n", "reward_mean", "reward_std", "random_reward",
                 *(f"train_{f:.0%}_{k}".replace("%", "pct") for f in SPEED_AT for k in ("mean", "std"))])
+
     def number(v: float) -> str:
         return "" if math.isnan(v) else repr(v)
 
