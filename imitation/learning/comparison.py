@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import hashlib
 import io
 import json
@@ -469,13 +470,15 @@ class Cell:
             out[k] = {"mean": mean, "std": std}
         return out
 
+    @functools.cached_property
     def learning_speed(self) -> dict[float, dict]:
         """Figure 9's curves read at ``SPEED_AT`` of the budget: for each fraction, the
-        {"mean", "std"} over seeds of ``training_reward_at`` (NaN where a seed has no iteration
-        yet)."""
+        {"mean", "std"} over seeds of ``training_rewards_at`` (NaN where a seed has no iteration
+        yet). Read once per cell: the table, the CSV and the JSON all show it."""
+        per_seed = np.array([training_rewards_at(r, SPEED_AT) for r in self.runs])   # (seeds, fractions)
         out = {}
-        for fraction in SPEED_AT:
-            mean, std = mean_std([training_reward_at(r, fraction) for r in self.runs])
+        for i, fraction in enumerate(SPEED_AT):
+            mean, std = mean_std(per_seed[:, i])
             out[fraction] = {"mean": mean, "std": std}
         return out
 
@@ -484,18 +487,21 @@ class Cell:
 SPEED_AT = (0.25, 0.5, 1.0)
 
 
-def training_reward_at(run: Run, fraction: float) -> float:
+def training_rewards_at(run: Run, fractions) -> list[float]:
     """The run's training reward per step in [0, 1] (``curve``: stochastic actions, as trained)
-    at ``fraction`` of its budget: the mean over its iterations in the tenth of the budget that
-    ends there (the last iteration before it where none falls inside: batches differ by model),
-    NaN before its first iteration. A mean over a stretch of steps, not one iteration's batch,
-    so that runs whose iterations are of different sizes read alike."""
+    at each of ``fractions`` of its budget: the mean over its iterations in the tenth of the
+    budget that ends there (the last iteration before it where none falls inside: batches differ
+    by model), NaN before its first iteration. A mean over a stretch of steps, not one
+    iteration's batch, so that runs whose iterations are of different sizes read alike."""
     steps, reward = curve(run)
-    end = fraction * run.budget
-    inside = np.nonzero((steps <= end) & (steps > end - 0.1 * run.budget))[0]
-    if not len(inside):
-        inside = np.nonzero(steps <= end)[0][-1:]
-    return float(reward[inside].mean()) if len(inside) else math.nan
+    out = []
+    for fraction in fractions:
+        end = fraction * run.budget
+        inside = np.nonzero((steps <= end) & (steps > end - 0.1 * run.budget))[0]
+        if not len(inside):
+            inside = np.nonzero(steps <= end)[0][-1:]
+        out.append(float(reward[inside].mean()) if len(inside) else math.nan)
+    return out
 
 
 #: Table 2's columns in the paper's order (section E's model names, ``config.POLICIES``); other
@@ -648,11 +654,9 @@ def table(cells: list[Cell], spec: EvalSpec) -> str:
               "| task: character | column | " + " | ".join(f"{f:.0%} of the budget" for f in SPEED_AT) + " |",
               "|---" * (len(SPEED_AT) + 2) + "|"]
     for row in rows:
-        for label in columns:
-            cell = next((c for c in cells if c.first.row == row and c.label == label), None)
-            if cell is None:
-                continue
-            speed = cell.learning_speed()
+        mine = {c.label: c for c in cells if c.first.row == row}
+        for label in (label for label in columns if label in mine):
+            speed = mine[label].learning_speed
             lines.append(f"| {row[0]}: {row[1]} | {label} | " + " | ".join(
                 "-" if math.isnan(v["mean"]) else f"{v['mean']:.3f}" + ("" if math.isnan(v["std"]) else f" ± {v['std']:.3f}")
                 for v in speed.values()) + " |")
@@ -677,7 +681,7 @@ def table_csv(cells: list[Cell]) -> str:
         w.writerow([r.task, r.character, c.label, r.model, "" if r.k is None else r.k, r.set_label, r.set_sha256, r.mode,
                     r.start, r.budget, " ".join(map(str, c.seeds)), len(c.runs), repr(s["mean"]),
                     number(s["std"]), repr(c.evaluations[0]["random"]["reward_per_step"]),
-                    *(number(v[k]) for v in c.learning_speed().values() for k in ("mean", "std"))])
+                    *(number(v[k]) for v in c.learning_speed.values() for k in ("mean", "std"))])
     return buf.getvalue()
 
 
@@ -694,9 +698,10 @@ def curve(run: Run) -> tuple[np.ndarray, np.ndarray]:
 def iteration_minutes(path: str | Path) -> float | None:
     """Minutes the run's PPO iterations took, from its metrics.csv (each row's batch over its
     samples/s: collection and update, whichever process trained it, resumes included; start-up,
-    checkpoints and evaluation not counted). None when the folder has no metrics rows."""
+    checkpoints and evaluation not counted). None when the folder has no metrics rows, or a row
+    has no rate."""
     rows = read_metrics(RunFolder(path).metrics)
-    if not rows:
+    if not rows or not all(r.get("samples_per_s", 0) > 0 for r in rows):   # NaN compares False too
         return None
     samples = [0] + [r["samples"] for r in rows]
     return sum((b - a) / r["samples_per_s"] for a, b, r in zip(samples, samples[1:], rows)) / 60

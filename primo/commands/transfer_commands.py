@@ -467,6 +467,6 @@ def cell_json(cell) -> dict:
             "primitive_set": run.set_label, "primitive_set_sha256": run.set_sha256, "mode": run.mode,
             "start": run.start, "budget": run.budget, "label": cell.label, "seeds": cell.seeds,
             "runs": [str(r.path) for r in cell.runs], "summary": json_safe(cell.summary()),
-            "learning_speed": json_safe({str(f): v for f, v in cell.learning_speed().items()}),
+            "learning_speed": json_safe({str(f): v for f, v in cell.learning_speed.items()}),
             "per_seed": {str(r.seed): e["policy"] for r, e in zip(cell.runs, cell.evaluations)},
             "random": cell.evaluations[0]["random"]}
